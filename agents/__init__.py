@@ -1,0 +1,1 @@
+"""Learned agents (Stable-Baselines3); importing this package needs the ``rl`` extra."""

@@ -1,0 +1,1 @@
+"""Reference controllers as policies (NumPy only)."""

@@ -1,0 +1,127 @@
+"""The ``surg-envs`` command: ``list``, ``rollout`` (more subcommands are added by later modules)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import surg_envs
+from surg_envs.registration import describe, env_ids
+
+
+class CLIError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def parse_json_arg(name: str, text: str | None) -> dict:
+    if not text:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise CLIError(f"{name} is not valid JSON ({e.msg} at position {e.pos}); expected an object like "
+                       f"'{{\"depth\": 0.1}}'") from None
+    if not isinstance(value, dict):
+        raise CLIError(f"{name} must be a JSON object like '{{\"depth\": 0.1}}', got {type(value).__name__}")
+    return value
+
+
+def make_env(env_id: str, env_kwargs: dict):
+    if env_id not in env_ids():
+        raise CLIError(f"unknown env {env_id!r}; registered: {', '.join(env_ids())}")
+    try:
+        return gym.make(env_id, **env_kwargs)
+    except (TypeError, ValueError) as e:
+        raise CLIError(f"cannot make {env_id} with {env_kwargs}: {e}") from None
+
+
+def build_policy(name: str, env_id: str, env, policy_kwargs: dict):
+    from baselines.registry import make_policy
+
+    params = env.unwrapped.policy_params() if hasattr(env.unwrapped, "policy_params") else {}
+    try:
+        return make_policy(name, env_id, env.observation_space, env.action_space, params, **policy_kwargs)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+
+
+def cmd_list(args) -> int:
+    if args.policies:
+        from baselines.registry import POLICIES
+
+        for name, cls in sorted(POLICIES.items()):
+            envs = ", ".join(cls.supported_envs) if "*" not in cls.supported_envs else "any env"
+            doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+            print(f"{name:24s} {envs}\n{'':24s} {doc}")
+        return 0
+    for env_id in env_ids():
+        print(f"{env_id:32s} {describe(env_id)}")
+    return 0
+
+
+def cmd_rollout(args) -> int:
+    env_kwargs = parse_json_arg("--env-kwargs", args.env_kwargs)
+    policy_kwargs = parse_json_arg("--policy-kwargs", args.policy_kwargs)
+    if args.steps < 1:
+        raise CLIError(f"--steps must be a positive integer, got {args.steps}")
+    env = make_env(args.env, env_kwargs)
+    policy = build_policy(args.policy, args.env, env, policy_kwargs)
+    obs, _ = env.reset(seed=args.seed)
+    policy.reset(seed=args.seed)
+    episodes, ret, returns = 0, 0.0, []
+    t0 = time.perf_counter()
+    for _ in range(args.steps):
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+        ret += float(reward)
+        if terminated or truncated:
+            episodes += 1
+            returns.append(ret)
+            ret = 0.0
+            obs, _ = env.reset()
+            policy.reset(seed=None if args.seed is None else args.seed + episodes)
+    elapsed = time.perf_counter() - t0
+    env.close()
+    sps = args.steps / elapsed
+    print(f"{args.env}  policy={args.policy}  steps={args.steps}  episodes_done={episodes}  "
+          f"wall={elapsed:.2f}s  steps/s={sps:,.0f}")
+    if returns:
+        print(f"mean episode return {np.mean(returns):.3f} over {len(returns)} episode(s)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="surg-envs", description=f"surg-envs {surg_envs.__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("list", help="list registered environments (or policies)")
+    p.add_argument("--policies", action="store_true", help="list policies and the envs each supports")
+    p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("rollout", help="run a policy in an env for N steps and print steps per second")
+    p.add_argument("--env", required=True, help="env id, e.g. SurgEnvs/TrocarTeleop-v0")
+    p.add_argument("--policy", default="random", help="policy name (see 'surg-envs list --policies')")
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs")
+    p.add_argument("--policy-kwargs", default=None, help="JSON object of policy parameters")
+    p.set_defaults(func=cmd_rollout)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except CLIError as e:
+        print(f"surg-envs {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

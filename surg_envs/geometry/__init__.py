@@ -1,0 +1,1 @@
+"""Pure geometry helpers (no MuJoCo state): trocar kinematics, rotations."""

@@ -1,0 +1,1 @@
+"""MJCF models (``assets/``) and the physics queries that go with them."""

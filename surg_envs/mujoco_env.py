@@ -1,0 +1,135 @@
+"""A thin MuJoCo base for the suite's environments.
+
+It owns what every env needs and nothing task-specific: loading the MJCF from package data, stepping the physics
+several substeps per control step with instability detection, headless rendering (shadows and reflections off),
+and pickling/deep-copying (the renderer is dropped and rebuilt lazily). Task logic lives in the subclasses, split
+into small hooks as in Gymnasium's MuJoCo envs.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from surg_envs.validation import check_choice, check_number
+
+RENDER_MODES = ("rgb_array", "depth_array")
+
+
+def load_model(xml_name: str) -> mujoco.MjModel:
+    """Compile an MJCF file shipped in ``surg_envs/models/assets``."""
+    path = resources.files("surg_envs.models") / "assets" / xml_name
+    with resources.as_file(path) as p:
+        return mujoco.MjModel.from_xml_path(str(p))
+
+
+def substeps_for(control_freq: float, physics_dt: float) -> int:
+    """Number of physics steps per control step; the control period must be an integer multiple of ``physics_dt``.
+
+    Raises ``ValueError`` naming ``control_freq`` or ``physics_dt`` otherwise.
+    """
+    physics_dt = check_number("physics_dt", physics_dt, 1e-5, 0.002)
+    control_freq = check_number("control_freq", control_freq, 1.0, 1.0 / physics_dt)
+    ratio = 1.0 / (control_freq * physics_dt)
+    n = int(round(ratio))
+    if n < 1 or abs(ratio - n) > 1e-6 * max(1.0, ratio):
+        raise ValueError(
+            f"control_freq={control_freq:g} Hz gives a control period of {1.0 / control_freq:g} s, which must be an "
+            f"integer multiple of physics_dt={physics_dt:g} s (valid control_freq: 1/(k*physics_dt) for integer "
+            f"k >= 1, e.g. {1.0 / (5 * physics_dt):g} or {1.0 / (10 * physics_dt):g} Hz)"
+        )
+    return n
+
+
+class MujocoTaskEnv(gym.Env):
+    """Base class: model, data, substepping, instability flag, rendering, pickling.
+
+    Subclasses call ``super().__init__(xml_name, ...)`` and implement the Gymnasium API on top of
+    :meth:`_step_physics`, :meth:`render` and the model/data attributes.
+    """
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 100}
+
+    def __init__(self, xml_name: str, control_freq: float, physics_dt: float, render_mode: str | None = None,
+                 width: int = 640, height: int = 480, camera: str | None = None):
+        if render_mode is not None:
+            check_choice("render_mode", render_mode, RENDER_MODES)
+        self.render_mode = render_mode
+        self.n_substeps = substeps_for(control_freq, physics_dt)
+        self.control_dt = self.n_substeps * physics_dt
+        self.width = int(check_number("width", width, 16, 4096))
+        self.height = int(check_number("height", height, 16, 4096))
+        self.model = load_model(xml_name)
+        self.model.opt.timestep = physics_dt
+        self.model.vis.global_.offwidth = max(self.width, int(self.model.vis.global_.offwidth))
+        self.model.vis.global_.offheight = max(self.height, int(self.model.vis.global_.offheight))
+        if camera is not None and mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+            names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(self.model.ncam)]
+            raise ValueError(f"camera must be one of {names}, got {camera!r}")
+        self.camera = camera
+        self.data = mujoco.MjData(self.model)
+        self.metadata = dict(self.metadata, render_fps=int(round(1.0 / self.control_dt)))
+        self._renderer = None
+        self._warning_count = 0
+
+    # ------------------------------------------------------------------ physics
+    def _warnings_total(self) -> int:
+        return int(self.data.warning.number.sum())
+
+    def _reset_warnings(self) -> None:
+        self._warning_count = self._warnings_total()
+
+    def _step_physics(self, nstep: int | None = None) -> bool:
+        """Advance ``nstep`` physics steps (default: one control period). Return True if the simulation stayed
+        stable: no new MuJoCo warning (bad acceleration, instability, ...) and a finite state."""
+        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps if nstep is None else nstep)
+        total = self._warnings_total()
+        stable = total == self._warning_count
+        self._warning_count = total
+        d = self.data
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all() and np.isfinite(d.act).all()):
+            stable = False
+        return stable
+
+    # ---------------------------------------------------------------- rendering
+    def render(self):
+        """Render the current state with MuJoCo's offscreen renderer (``MUJOCO_GL=egl`` works headless).
+
+        ``rgb_array`` returns an ``(height, width, 3)`` uint8 image; ``depth_array`` an ``(height, width)`` float32
+        image of metric depth (m). Shadows and reflections are off.
+        """
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array' to make().")
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
+            flags = self._renderer.scene.flags
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+            if self.render_mode == "depth_array":
+                self._renderer.enable_depth_rendering()
+        camera = -1 if self.camera is None else self.camera
+        self._renderer.update_scene(self.data, camera=camera)
+        return self._renderer.render().copy()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close()
+
+    # ----------------------------------------------------------------- pickling
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._bind()
+
+    def _bind(self) -> None:
+        """Re-create cached views into ``self.data`` (after construction and after unpickling)."""

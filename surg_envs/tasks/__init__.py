@@ -1,0 +1,1 @@
+"""Task-side models that are not physics: surgeon command profiles, reward terms."""

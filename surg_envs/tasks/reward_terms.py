@@ -1,0 +1,26 @@
+"""Rewards as named weighted terms: ``reward = sum_i weight_i * term_i``, every term and weight reported."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from surg_envs.validation import check_number
+
+
+class RewardTerms:
+    """Weights for a fixed set of named terms; ``combine`` returns the weighted sum.
+
+    ``defaults`` gives the names and default weights; ``overrides`` (from the env's ``reward_weights`` argument)
+    may change any of them but may not add unknown names.
+    """
+
+    def __init__(self, defaults: Mapping[str, float], overrides: Mapping[str, float] | None = None):
+        weights = dict(defaults)
+        for name, value in (overrides or {}).items():
+            if name not in weights:
+                raise ValueError(f"reward_weights has unknown term {name!r}; valid terms: {sorted(weights)}")
+            weights[name] = check_number(f"reward_weights[{name!r}]", value, -1e6, 1e6)
+        self.weights = weights
+
+    def combine(self, terms: Mapping[str, float]) -> float:
+        return float(sum(self.weights[k] * terms[k] for k in self.weights))
