@@ -249,7 +249,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         true_ft = self.physics.ft_external(self.ft_gravity_compensation)
         self._obs = self._observation(true_ft)
         info = self._base_info(true_ft)
-        self._last_base_info = info.copy()
+        self._last_base_info = info
         info.update(reward_terms={k: 0.0 for k in self.rewards.weights}, reward_weights=dict(self.rewards.weights))
         return self._obs.copy(), info
 
@@ -290,7 +290,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
             truncated, reason = True, "horizon"
 
         info = self._base_info(true_ft)
-        self._last_base_info = info.copy()
+        self._last_base_info = info
         info.update(
             reward_terms=terms,
             reward_weights=dict(self.rewards.weights),
@@ -379,7 +379,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
 
     def _unstable_step(self, w_active: np.ndarray):
         """The physics blew up: end the episode with the last valid observation and a flag."""
-        info = dict(self._last_base_info)
+        info = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._last_base_info.items()}
         info.update(
             sim_unstable=True,
             termination_reason="sim_unstable",

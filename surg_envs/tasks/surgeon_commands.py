@@ -4,8 +4,10 @@ Units: m/s for ``d_dot*``, rad/s for the angular rates (projections of the tool'
 z_c). Each profile is bounded by its per-component ``amplitude``.
 
 * ``square``: the paper's experiment (Sec. 1.3): square waves of +-amplitude. omega_x* starts at +amplitude and
-  flips at T/4, 3T/4, ... so that the resulting angle is a zero-mean triangle; omega_y* is the same wave delayed by
-  a quarter period (the tool axis sweeps a square-like cone); d_dot* and omega_z* use omega_x*'s timing.
+  flips at T/4, 3T/4, ... so that the resulting angle is a zero-mean triangle of +-amplitude*T/4; omega_y* is the
+  same wave delayed by a quarter period (+ for the first half period, - for the second: its angle is a triangle
+  between 0 and amplitude*T/2), so the two rates are never both switching; d_dot* and omega_z* use omega_x*'s
+  timing.
 * ``sine``: amplitude * cos(2 pi t / T + phase), phases (0, 0, pi/2, 0): the angles are zero-mean sinusoids.
 * ``smooth_random``: per component, a sum of three sinusoids with random frequencies in [0.5/T, 3/T], random
   phases and weights, normalised so that the sum never exceeds the amplitude (drawn at reset from the env's RNG).
