@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from baselines.hybrid_force_motion import HybridAdaptivePolicy, HybridConstantPolicy, HybridLeastSquaresPolicy
 from baselines.policy import Policy
 from baselines.simple import RandomPolicy, ZeroPolicy
 
-POLICIES: dict[str, type[Policy]] = {cls.name: cls for cls in (ZeroPolicy, RandomPolicy)}
+POLICIES: dict[str, type[Policy]] = {
+    cls.name: cls
+    for cls in (ZeroPolicy, RandomPolicy, HybridConstantPolicy, HybridLeastSquaresPolicy, HybridAdaptivePolicy)
+}
 
 
 def policy_class(name: str) -> type[Policy]:
