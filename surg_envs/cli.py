@@ -64,6 +64,83 @@ def cmd_list(args) -> int:
     return 0
 
 
+def policy_factory(name: str, env_id: str, policy_kwargs: dict):
+    """A callable ``env -> policy`` for a policy name; checks the name and env support up front."""
+    from baselines.registry import policy_class
+
+    try:
+        cls = policy_class(name)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    if not cls.supports(env_id):
+        raise CLIError(f"policy {name!r} does not support {env_id}; it supports: {', '.join(cls.supported_envs)}")
+    return lambda env: build_policy(name, env_id, env, policy_kwargs)
+
+
+def resolve_run_args(args) -> tuple[str, str, dict, dict]:
+    """Merge ``--config`` (YAML) with ``--env``/``--policy`` and the JSON kwargs (command line wins)."""
+    from surg_envs.configs import load_config
+
+    cfg = {"env_kwargs": {}, "policy_kwargs": {}}
+    if getattr(args, "config", None):
+        try:
+            cfg = load_config(args.config)
+        except ValueError as e:
+            raise CLIError(str(e)) from None
+    env_id = args.env or cfg.get("env_id")
+    if not env_id:
+        raise CLIError("--env is required (or an env_id in --config)")
+    policy = getattr(args, "policy", None) or cfg.get("policy")
+    if not policy:
+        raise CLIError("--policy is required (or a policy in --config); see 'surg-envs list --policies'")
+    env_kwargs = {**cfg["env_kwargs"], **parse_json_arg("--env-kwargs", args.env_kwargs)}
+    policy_kwargs = {**cfg["policy_kwargs"], **parse_json_arg("--policy-kwargs", args.policy_kwargs)}
+    return env_id, policy, env_kwargs, policy_kwargs
+
+
+def cmd_evaluate(args) -> int:
+    from surg_envs.evaluation import evaluate, format_table, write_json
+    from surg_envs.metrics import recorder_for
+
+    env_id, policy, env_kwargs, policy_kwargs = resolve_run_args(args)
+    if args.episodes < 1:
+        raise CLIError(f"--episodes must be a positive integer, got {args.episodes}")
+    if env_id not in env_ids():
+        raise CLIError(f"unknown env {env_id!r}; registered: {', '.join(env_ids())}")
+    factory = policy_factory(policy, env_id, policy_kwargs)
+    try:
+        result = evaluate(env_id, factory, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
+                          policy_name=policy, progress=not args.quiet)
+    except (TypeError, ValueError) as e:
+        raise CLIError(str(e)) from None
+    print(format_table(result))
+    if args.json:
+        write_json(result, args.json)
+        print(f"wrote {args.json}")
+    if args.plot:
+        recorder_for(env_id).plot(result["traces"][0], args.plot, f"{env_id} - {policy} (seed {args.seed})")
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    import importlib
+
+    from surg_envs.reproductions import REPRODUCTIONS
+
+    if args.name not in REPRODUCTIONS:
+        raise CLIError(f"unknown reproduction {args.name!r}; available: {', '.join(sorted(REPRODUCTIONS))}")
+    if args.episodes < 1:
+        raise CLIError(f"--episodes must be a positive integer, got {args.episodes}")
+    mod = importlib.import_module(REPRODUCTIONS[args.name])
+    result = mod.run(episodes=args.episodes, seed=args.seed, robustness=args.robustness, progress=not args.quiet)
+    paths = mod.write(result, args.out)
+    print(mod.markdown_table(result))
+    for kind, path in paths.items():
+        print(f"wrote {kind}: {path}")
+    return 0
+
+
 def cmd_rollout(args) -> int:
     env_kwargs = parse_json_arg("--env-kwargs", args.env_kwargs)
     policy_kwargs = parse_json_arg("--policy-kwargs", args.policy_kwargs)
@@ -110,6 +187,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs")
     p.add_argument("--policy-kwargs", default=None, help="JSON object of policy parameters")
     p.set_defaults(func=cmd_rollout)
+
+    p = sub.add_parser("evaluate", help="evaluate a policy over episodes: metrics table, JSON, plot")
+    p.add_argument("--env", default=None, help="env id (or env_id in --config)")
+    p.add_argument("--policy", default=None, help="policy name (see 'surg-envs list --policies')")
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0, help="episode i uses seed S+i for env and policy")
+    p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs (overrides --config)")
+    p.add_argument("--policy-kwargs", default=None, help="JSON object of policy parameters (overrides --config)")
+    p.add_argument("--config", default=None, help="YAML file or named config with env_id/env_kwargs/policy_kwargs")
+    p.add_argument("--json", default=None, help="write the result JSON here")
+    p.add_argument("--plot", default=None, help="write the first episode's time series plot here (PNG)")
+    p.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("reproduce", help="reproduce a paper figure (e.g. krupa-fig3): figure, table, JSON")
+    p.add_argument("name", help="which reproduction, e.g. krupa-fig3")
+    p.add_argument("--out", default="results", help="output directory (default: results/)")
+    p.add_argument("--episodes", type=int, default=3, help="episodes (noise seeds) per cell")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--robustness", action="store_true", help="add the robustness rows (noise, friction, g and d)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_reproduce)
     return parser
 
 

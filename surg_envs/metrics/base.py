@@ -1,0 +1,44 @@
+"""The generic episode recorder: return, length, how the episode ended."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+
+class EpisodeRecorder:
+    """Collects one episode step by step; ``metrics()`` returns a flat-ish dict (floats, bools, None, or dicts of
+    floats); ``traces()`` returns the time series for plots. Subclasses add env-specific metrics."""
+
+    def __init__(self, env, policy):
+        self.dt = float(env.unwrapped.control_dt) if hasattr(env.unwrapped, "control_dt") else 1.0
+        self.ret = 0.0
+        self.length = 0
+        self.reason = ""
+        self.cost = 0.0
+
+    def on_reset(self, obs: np.ndarray, info: Mapping) -> None:
+        pass
+
+    def on_step(self, obs: np.ndarray, reward: float, info: Mapping, estimates: Mapping[str, float]) -> None:
+        self.ret += float(reward)
+        self.length += 1
+        self.reason = info.get("termination_reason", "") or self.reason
+        self.cost += float(info.get("cost", 0.0))
+
+    def metrics(self) -> dict:
+        return {
+            "episode_return": self.ret,
+            "episode_length": self.length,
+            "episode_time_s": self.length * self.dt,
+            "episode_cost": self.cost,
+            "termination_reason": self.reason,
+        }
+
+    def traces(self) -> dict[str, np.ndarray]:
+        return {}
+
+    @staticmethod
+    def plot(traces: Mapping[str, np.ndarray], path: str, title: str) -> None:
+        raise NotImplementedError("no plot for this env")
