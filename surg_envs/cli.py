@@ -141,6 +141,23 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from surg_envs import benchmark
+
+    envs = args.envs or None
+    if envs:
+        unknown = [e for e in envs if e not in env_ids()]
+        if unknown:
+            raise CLIError(f"unknown env(s) {unknown}; registered: {', '.join(env_ids())}")
+    results = benchmark.run(quick=args.quick, envs=envs, progress=not args.quiet)
+    print(benchmark.markdown(results))
+    benchmark.write(results, args.json, args.md)
+    for path in (args.json, args.md):
+        if path:
+            print(f"wrote {path}")
+    return 0
+
+
 def cmd_rollout(args) -> int:
     env_kwargs = parse_json_arg("--env-kwargs", args.env_kwargs)
     policy_kwargs = parse_json_arg("--policy-kwargs", args.policy_kwargs)
@@ -209,6 +226,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robustness", action="store_true", help="add the robustness rows (noise, friction, g and d)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("bench", help="performance benchmark: env throughput, raw physics, vector envs, rendering, act()")
+    p.add_argument("--quick", action="store_true", help="a few hundred steps per env: proves it works, not timing")
+    p.add_argument("--envs", nargs="*", default=None, help="env ids (default: every registered env)")
+    p.add_argument("--json", default=None, help="write results JSON here")
+    p.add_argument("--md", default=None, help="write the markdown table here")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_bench)
     return parser
 
 

@@ -8,6 +8,7 @@ into small hooks as in Gymnasium's MuJoCo envs.
 
 from __future__ import annotations
 
+import math
 from importlib import resources
 
 import gymnasium as gym
@@ -77,20 +78,21 @@ class MujocoTaskEnv(gym.Env):
 
     # ------------------------------------------------------------------ physics
     def _warnings_total(self) -> int:
-        return int(self.data.warning.number.sum())
+        return int(self.data.warning.number.sum())  # a live view into mjData.warning
 
     def _reset_warnings(self) -> None:
         self._warning_count = self._warnings_total()
 
     def _step_physics(self, nstep: int | None = None) -> bool:
         """Advance ``nstep`` physics steps (default: one control period). Return True if the simulation stayed
-        stable: no new MuJoCo warning (bad acceleration, instability, ...) and a finite state."""
+        stable: no new MuJoCo warning and a finite state. MuJoCo itself checks every step for NaN or huge
+        positions, velocities and accelerations (mj_checkPos/Vel/Acc), resets the state and counts a warning;
+        the activation (integrated actuator state) is checked here."""
         mujoco.mj_step(self.model, self.data, nstep=self.n_substeps if nstep is None else nstep)
         total = self._warnings_total()
         stable = total == self._warning_count
         self._warning_count = total
-        d = self.data
-        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all() and np.isfinite(d.act).all()):
+        if stable and self.model.na and not math.isfinite(float(self.data.act.sum())):
             stable = False
         return stable
 
@@ -99,12 +101,16 @@ class MujocoTaskEnv(gym.Env):
         """Render the current state with MuJoCo's offscreen renderer (``MUJOCO_GL=egl`` works headless).
 
         ``rgb_array`` returns an ``(height, width, 3)`` uint8 image; ``depth_array`` an ``(height, width)`` float32
-        image of metric depth (m). Shadows and reflections are off.
+        image of metric depth (m). Shadows and reflections are off; multisample anti-aliasing is off for frames of
+        at most 128x128 pixels.
         """
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array' to make().")
             return None
         if self._renderer is None:
+            # 4x multisampling halves the frame rate of small frames in software rendering, for no benefit to an
+            # 84x84 observation: it is off up to 128x128 pixels, on above
+            self.model.vis.quality.offsamples = 0 if self.width * self.height <= 128 * 128 else 4
             self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
             flags = self._renderer.scene.flags
             flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False

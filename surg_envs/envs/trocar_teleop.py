@@ -193,6 +193,8 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         self.privileged = bool(privileged)
 
         self._twist_scale = np.array([self.max_linear_velocity] * 3 + [self.max_angular_velocity] * 3)
+        self._inv_tracking_scale = 1.0 / TRACKING_SCALE
+        self._quat = np.zeros(4)
         self._bind()
         self._obs_low, self._obs_high = self._observation_bounds(limits)
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
@@ -200,12 +202,17 @@ class TrocarTeleopEnv(MujocoTaskEnv):
 
         # home manipulability, for the singularity test
         self.physics.place(0.5 * sum(self.depth_range))
-        self._home_det = abs(np.linalg.det(self.physics.tip_jacobian()))
+        self.physics.update_jacobian()
+        self._home_det = self.physics.abs_det_jacobian
+        self._q_low = self.physics.joint_range[:, 0] + JOINT_LIMIT_MARGIN
+        self._q_high = self.physics.joint_range[:, 1] - JOINT_LIMIT_MARGIN
+        self._action_shape = self.action_space.shape
         self._reset_episode_state()
 
     # ------------------------------------------------------------------ setup
     def _bind(self) -> None:
         self.physics = TrocarPhysics(self.model, self.data)
+        self.physics.update_jacobian()
 
     def _observation_bounds(self, command_limits: np.ndarray):
         p = self.physics
@@ -246,34 +253,37 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         self.command.reset(rng)
         self._reset_episode_state()
         self._w_star = self.command.at(0.0)
+        self.physics.update_jacobian()
         true_ft = self.physics.ft_external(self.ft_gravity_compensation)
-        self._obs = self._observation(true_ft)
+        obs = self._observation(true_ft)
         info = self._base_info(true_ft)
         self._last_base_info = info
-        info.update(reward_terms={k: 0.0 for k in self.rewards.weights}, reward_weights=dict(self.rewards.weights))
-        return self._obs.copy(), info
+        info.update(reward_terms={k: 0.0 for k in self.rewards.weights}, reward_weights=self._weights_copy())
+        return obs, info
 
     def step(self, action):
-        a = check_action(action, self.action_space.shape)
+        a = check_action(action, self._action_shape)
         clipped = np.clip(a, -1.0, 1.0)
-        if np.any(clipped != a):
+        if not np.array_equal(clipped, a):
             self._n_clipped += 1
         qdot, saturated = self._joint_velocity(clipped)
         self.data.ctrl[:] = qdot
         w_active = self._w_star
-        stable = self._step_physics()
-        if not stable:
+        if not self._step_physics():
             return self._unstable_step(w_active)
 
         p = self.physics
+        p.update_jacobian()  # for the termination test now and the next action
         true_ft = p.ft_external(self.ft_gravity_compensation)
         achieved = p.tip_twist()[2:]
         lateral = math.hypot(true_ft[0], true_ft[1])
+        e = (achieved - w_active) * self._inv_tracking_scale
+        da = clipped - self._prev_action
         terms = {
             "alive": 1.0,
             "lateral_force": (lateral / self.force_limit) ** 2,
-            "tracking": float(np.mean(((achieved - w_active) / TRACKING_SCALE) ** 2)),
-            "action_rate": float(np.mean((clipped - self._prev_action) ** 2)),
+            "tracking": float(e @ e) * 0.25,
+            "action_rate": float(da @ da) / 6.0,
         }
         reward = self.rewards.combine(terms)
         self._prev_action = clipped
@@ -282,7 +292,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
             self._success = False
 
         self._w_star = self.command.at(self.data.time)
-        self._obs = self._observation(true_ft)
+        obs = self._observation(true_ft)
         reason = self._termination_reason(lateral)
         terminated = bool(reason)
         truncated = False
@@ -293,14 +303,14 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         self._last_base_info = info
         info.update(
             reward_terms=terms,
-            reward_weights=dict(self.rewards.weights),
+            reward_weights=self._weights_copy(),
             cost=cost,
             achieved_command=achieved,
             executed_command=w_active,
             joint_velocity_saturated=saturated,
             termination_reason=reason,
         )
-        return self._obs.copy(), reward, terminated, truncated, info
+        return obs, reward, terminated, truncated, info
 
     def policy_params(self) -> dict:
         """Static, public facts a controller may use (no hidden state): control period, observation layout,
@@ -320,12 +330,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
     def _joint_velocity(self, a: np.ndarray) -> tuple[np.ndarray, bool]:
         limit = self.physics.joint_velocity_limit
         if self.action_mode == "tip_twist":
-            jac = self.physics.tip_jacobian()
-            twist = a * self._twist_scale
-            try:
-                qdot = np.linalg.solve(jac, twist)
-            except np.linalg.LinAlgError:
-                qdot = np.linalg.lstsq(jac, twist, rcond=None)[0]
+            qdot = self.physics.joint_velocity_for(a * self._twist_scale)
         else:
             qdot = a * limit
         ratio = float(np.max(np.abs(qdot) / limit))
@@ -334,30 +339,39 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         return qdot, False
 
     def _observation(self, true_ft: np.ndarray) -> np.ndarray:
+        """Fill a fresh observation array (float32), clipped to the observation space."""
         p, d = self.physics, self.data
-        ft = np.clip(self.ft_sensor.measure(true_ft, self.np_random), -FT_RANGE, FT_RANGE)
-        quat = np.empty(4)
+        obs = np.empty(self._obs_low.shape, dtype=np.float32)
+        obs[0:6] = self.ft_sensor.measure(true_ft, self.np_random)
+        obs[6:10] = self._w_star
+        obs[10:16] = d.qpos[:6]
+        obs[16:22] = d.qvel[:6]
+        obs[22:25] = d.site_xpos[p.tip_sid]
+        quat = self._quat
         mujoco.mju_mat2Quat(quat, d.site_xmat[p.tip_sid])
-        if quat[0] < 0:
-            quat = -quat
-        parts = [ft, self._w_star, d.qpos[:6], d.qvel[:6], d.site_xpos[p.tip_sid], quat]
+        obs[25:29] = quat if quat[0] >= 0 else -quat
         if self.privileged:
-            parts.append([p.depth, p.stiffness])
-        obs = np.concatenate(parts).astype(np.float32)
-        return np.clip(obs, self._obs_low, self._obs_high)
+            obs[29] = p.depth
+            obs[30] = p.stiffness
+        np.clip(obs, self._obs_low, self._obs_high, out=obs)
+        self._obs = obs
+        return obs
 
     def _termination_reason(self, lateral: float) -> str:
         p = self.physics
         q = self.data.qpos[:6]
         if lateral > self.hard_force_limit:
             return "lateral_force_limit"
-        if np.any(q < p.joint_range[:, 0] + JOINT_LIMIT_MARGIN) or np.any(q > p.joint_range[:, 1] - JOINT_LIMIT_MARGIN):
+        if np.any(q < self._q_low) or np.any(q > self._q_high):
             return "joint_limit"
         if not DEPTH_END[0] <= p.depth <= DEPTH_END[1]:
             return "depth_limit"
-        if abs(np.linalg.det(p.tip_jacobian())) < SINGULAR_FRACTION * self._home_det:
+        if p.abs_det_jacobian < SINGULAR_FRACTION * self._home_det:
             return "singularity"
         return ""
+
+    def _weights_copy(self) -> dict:
+        return self.rewards.weights.copy()
 
     def _base_info(self, true_ft: np.ndarray) -> dict:
         p = self.physics

@@ -9,6 +9,8 @@ would measure (F/T sensor, joint encoders) and the hidden state (depth ``d``, in
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -65,6 +67,15 @@ class TrocarPhysics:
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
         self._vel6 = np.zeros(6)
+        self._jac = np.zeros((6, 6))
+        self._chol = np.zeros((6, 6))
+        self._rhs = np.zeros(6)
+        self._qdot = np.zeros(6)
+        self.abs_det_jacobian = 0.0
+        self._sensordata = data.sensordata
+        self._site_xmat = data.site_xmat
+        self._site_xpos = data.site_xpos
+        self._subtree_com = data.subtree_com
 
     # ------------------------------------------------------------ parameters
     def set_wall(self, stiffness: float, damping: float, friction: float) -> None:
@@ -139,11 +150,11 @@ class TrocarPhysics:
 
     def closure_error(self) -> float:
         """Distance from the incision point to the shaft axis (m): the trocar constraint's violation."""
-        d = self.data
-        tip = d.site_xpos[self.tip_sid]
-        axis = d.site_xmat[self.tip_sid].reshape(3, 3)[:, 2]
-        r = d.site_xpos[self.incision_sid] - tip
-        return float(np.linalg.norm(r - (r @ axis) * axis))
+        xpos, xmat = self._site_xpos, self._site_xmat[self.tip_sid]
+        r = (xpos[self.incision_sid] - xpos[self.tip_sid]).tolist()
+        a = (xmat[2], xmat[5], xmat[8])  # z axis of F_c
+        dot = r[0] * a[0] + r[1] * a[1] + r[2] * a[2]
+        return math.sqrt(max(0.0, r[0] ** 2 + r[1] ** 2 + r[2] ** 2 - dot * dot))
 
     def tip_position(self) -> np.ndarray:
         return self.data.site_xpos[self.tip_sid].copy()
@@ -163,6 +174,25 @@ class TrocarPhysics:
         rt = self.data.site_xmat[self.tip_sid].reshape(3, 3).T
         return np.vstack([rt @ self._jacp[:, :6], rt @ self._jacr[:, :6]])
 
+    def update_jacobian(self) -> None:
+        """Compute J_N at the current state and factor ``J_N^T J_N`` (Cholesky), for :meth:`joint_velocity_for`
+        and :attr:`abs_det_jacobian` (``|det J_N|``, the manipulability used for singularity detection)."""
+        jac = self._jac
+        mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self.tip_sid)
+        rt = self._site_xmat[self.tip_sid].reshape(3, 3).T
+        np.matmul(rt, self._jacp[:, :6], out=jac[:3])
+        np.matmul(rt, self._jacr[:, :6], out=jac[3:])
+        np.matmul(jac.T, jac, out=self._chol)
+        mujoco.mju_cholFactor(self._chol, 1e-12)
+        self.abs_det_jacobian = math.prod(self._chol.flat[::7].tolist())  # |det J| = prod(diag L)
+
+    def joint_velocity_for(self, tip_twist: np.ndarray) -> np.ndarray:
+        """Eq. 4's ``J_N^{-1}``: joint velocities giving ``tip_twist`` (F_c), using the factor of
+        :meth:`update_jacobian` (the normal equations ``J^T J q_dot = J^T r``; exact for a non-singular J)."""
+        np.matmul(self._jac.T, tip_twist, out=self._rhs)
+        mujoco.mju_cholSolve(self._qdot, self._chol, self._rhs)
+        return self._qdot.copy()
+
     def ft_raw(self) -> np.ndarray:
         """Raw F/T sensor reading (force N, torque N m) in the sensor frame: the wrench the flange exerts on the
         instrument, weight and dynamics included (MuJoCo's force/torque sensor convention)."""
@@ -177,14 +207,19 @@ class TrocarPhysics:
         joint encoders) is removed, like a real sensor's tool-weight compensation; without it the weight stays in.
         Inertial forces of the accelerating instrument are left in, as on a real sensor.
         """
-        raw = self.ft_raw()
-        f = -raw[:3]
-        t = -raw[3:]
+        s = self._sensordata
+        out = np.empty(6)
+        out[:3] = s[self._f_adr:self._f_adr + 3]
+        out[3:] = s[self._t_adr:self._t_adr + 3]
+        np.negative(out, out=out)
         if compensate_gravity:
-            d = self.data
-            rot = d.site_xmat[self.ft_sid].reshape(3, 3)
-            weight = rot.T @ (self.tool_mass * self.model.opt.gravity)
-            com = rot.T @ (d.subtree_com[self.instrument_bid] - d.site_xpos[self.ft_sid])
-            f = f - weight
-            t = t - np.cross(com, weight)
-        return np.concatenate([f, t])
+            rot = self._site_xmat[self.ft_sid].reshape(3, 3)
+            w = rot.T @ (self.tool_mass * self.model.opt.gravity)
+            c = rot.T @ (self._subtree_com[self.instrument_bid] - self._site_xpos[self.ft_sid])
+            out[0] -= w[0]
+            out[1] -= w[1]
+            out[2] -= w[2]
+            out[3] -= c[1] * w[2] - c[2] * w[1]  # c x w
+            out[4] -= c[2] * w[0] - c[0] * w[2]
+            out[5] -= c[0] * w[1] - c[1] * w[0]
+        return out

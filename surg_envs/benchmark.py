@@ -1,0 +1,241 @@
+"""``surg-envs bench``: throughput of every registered env, against Gymnasium's Reacher-v5 and its own raw physics,
+vectorised throughput, rendering speed and the per-call cost of every reference policy's ``act()``.
+
+Every figure is measured in this run, on this machine, and reported as min/median/max over repeats. Targets
+(issue 7, for the 2-core CPU class this project runs on) are printed next to the numbers, never asserted.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import sys
+import time
+from collections.abc import Callable
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from surg_envs.evaluation import _jsonable, machine_info, package_versions
+from surg_envs.registration import env_ids
+
+TARGETS = {"steps_per_s": 5000.0, "sim_s_per_wall_s": 100.0, "overhead_factor": 1.5, "fps_84": 200.0,
+           "act_us": 100.0}
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    return {"min": float(min(values)), "median": float(statistics.median(values)), "max": float(max(values))}
+
+
+def _repeat(fn: Callable[[], float], repeats: int) -> dict[str, float]:
+    return _stats([fn() for _ in range(repeats)])
+
+
+def env_step_rate(env, n: int, seed: int = 0) -> float:
+    """Steps per second with random actions (sampled up front), resets included when episodes end."""
+    env.action_space.seed(seed)
+    actions = [env.action_space.sample() for _ in range(min(n, 1000))]
+    env.reset(seed=seed)
+    t0 = time.perf_counter()
+    for i in range(n):
+        _, _, term, trunc, _ = env.step(actions[i % len(actions)])
+        if term or trunc:
+            env.reset()
+    return n / (time.perf_counter() - t0)
+
+
+def reset_time_ms(env, n: int) -> float:
+    t0 = time.perf_counter()
+    for i in range(n):
+        env.reset(seed=i)
+    return (time.perf_counter() - t0) / n * 1e3
+
+
+def raw_physics_rate(env, n: int) -> float:
+    """Control steps per second of the env's own MuJoCo model, stepped the same number of physics steps per control
+    step with no Python env logic (the bound the env's Python side is measured against)."""
+    u = env.unwrapped
+    env.reset(seed=0)
+    model = u.model
+    data = mujoco.MjData(model)
+    data.qpos[:], data.qvel[:], data.act[:] = u.data.qpos, u.data.qvel, u.data.act
+    mujoco.mj_forward(model, data)
+    nstep = u.n_substeps
+    t0 = time.perf_counter()
+    for _ in range(n):
+        mujoco.mj_step(model, data, nstep=nstep)
+    return n / (time.perf_counter() - t0)
+
+
+def vector_rate(env_id: str, workers: int, kind: str, n: int) -> float:
+    """Total env steps per second of a vectorised env with ``workers`` processes."""
+    if kind == "gymnasium_async":
+        venv = gym.make_vec(f"surg_envs:{env_id}", num_envs=workers, vectorization_mode="async")
+        venv.reset(seed=0)
+        acts = venv.action_space.sample()
+        step = lambda: venv.step(acts)  # noqa: E731
+    else:
+        from stable_baselines3.common.env_util import make_vec_env
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+
+        venv = make_vec_env(f"surg_envs:{env_id}", n_envs=workers, seed=0, vec_env_cls=SubprocVecEnv)
+        venv.reset()
+        acts = np.array([venv.action_space.sample() for _ in range(workers)])
+        step = lambda: venv.step(acts)  # noqa: E731
+    for _ in range(10):
+        step()
+    t0 = time.perf_counter()
+    iters = max(1, n // workers)
+    for _ in range(iters):
+        step()
+    rate = iters * workers / (time.perf_counter() - t0)
+    venv.close()
+    return rate
+
+
+def render_fps(env_id: str, width: int, height: int, n: int) -> float | None:
+    env = gym.make(env_id, render_mode="rgb_array", width=width, height=height)
+    env.reset(seed=0)
+    env.render()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        env.render()
+    fps = n / (time.perf_counter() - t0)
+    env.close()
+    return fps
+
+
+def policy_act_us(env_id: str, n: int) -> dict[str, dict[str, float]]:
+    """Per-call cost of ``act()`` for every registered policy that supports ``env_id`` (observations from a
+    rollout of that policy, so estimators run their real code paths)."""
+    from baselines.registry import POLICIES, make_policy
+
+    out = {}
+    for name, cls in sorted(POLICIES.items()):
+        if not cls.supports(env_id) or "*" in cls.supported_envs:
+            continue
+        env = gym.make(env_id)
+        pol = make_policy(name, env_id, env.observation_space, env.action_space, env.unwrapped.policy_params())
+        obs, _ = env.reset(seed=0)
+        pol.reset(seed=0)
+        observations = []
+        for _ in range(min(n, 500)):
+            observations.append(obs)
+            obs, _, term, trunc, _ = env.step(pol.act(obs))
+            if term or trunc:
+                obs, _ = env.reset()
+        pol.reset(seed=0)
+        times = []
+        for rep in range(3):
+            t0 = time.perf_counter()
+            for i in range(n):
+                pol.act(observations[i % len(observations)])
+            times.append((time.perf_counter() - t0) / n * 1e6)
+        out[name] = _stats(times)
+        env.close()
+    return out
+
+
+def run(quick: bool = False, envs: list[str] | None = None, progress: bool = True) -> dict:
+    n = 300 if quick else 20000
+    repeats = 1 if quick else 3
+    log = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda msg: None)
+    results = {"quick": quick, "steps_per_repeat": n, "repeats": repeats, "versions": package_versions(),
+               "machine": machine_info(), "targets": TARGETS, "envs": {}}
+    try:
+        reacher = gym.make("Reacher-v5")
+        results["reacher_v5"] = {"steps_per_s": _repeat(lambda: env_step_rate(reacher, n), repeats)}
+        reacher.close()
+    except Exception as e:  # Reacher-v5 needs gymnasium's MuJoCo extras (imageio)
+        results["reacher_v5"] = {"error": f"{type(e).__name__}: {e}"}
+    log(f"Reacher-v5: {results['reacher_v5']}")
+    has_sb3 = True
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        has_sb3 = False
+    for env_id in envs or env_ids():
+        env = gym.make(env_id)
+        u = env.unwrapped
+        r: dict = {"control_dt": u.control_dt, "n_substeps": u.n_substeps}
+        r["steps_per_s"] = _repeat(lambda: env_step_rate(env, n), repeats)
+        r["sim_s_per_wall_s"] = {k: v * u.control_dt for k, v in r["steps_per_s"].items()}
+        r["reset_ms"] = _repeat(lambda: reset_time_ms(env, 5 if quick else 50), repeats)
+        r["raw_physics_steps_per_s"] = _repeat(lambda: raw_physics_rate(env, n), repeats)
+        r["overhead_factor"] = r["raw_physics_steps_per_s"]["median"] / r["steps_per_s"]["median"]
+        reacher_rate = results["reacher_v5"].get("steps_per_s", {}).get("median")
+        r["ratio_to_reacher_v5"] = (r["steps_per_s"]["median"] / reacher_rate) if reacher_rate else None
+        env.close()
+        log(f"{env_id}: {r['steps_per_s']['median']:,.0f} steps/s, overhead x{r['overhead_factor']:.2f}")
+        vec = {}
+        for kind in ("gymnasium_async", "sb3_subproc"):
+            if kind == "sb3_subproc" and not has_sb3:
+                continue
+            vec[kind] = {str(w): vector_rate(env_id, w, kind, n if not quick else 100) for w in (1, 2, 4)}
+        r["vector_steps_per_s"] = vec
+        log(f"{env_id}: vectorised {vec}")
+        if "rgb_array" in u.metadata.get("render_modes", []):
+            r["render_fps"] = {f"{w}x{h}": _repeat(lambda w=w, h=h: render_fps(env_id, w, h, 20 if quick else 200),
+                                                   repeats) for w, h in ((84, 84), (640, 480))}
+            log(f"{env_id}: render {r['render_fps']}")
+        r["policy_act_us"] = policy_act_us(env_id, 200 if quick else 5000)
+        log(f"{env_id}: act() {r['policy_act_us']}")
+        results["envs"][env_id] = r
+    return results
+
+
+def _m(d: dict | None, key: str = "median", fmt: str = "{:,.0f}") -> str:
+    if not d or key not in d:
+        return "-"
+    return fmt.format(d[key])
+
+
+def markdown(results: dict) -> str:
+    t = results["targets"]
+    v = results["versions"]
+    lines = [f"Machine: {results['machine']['platform']}, {results['machine']['cpu_count']} CPUs; "
+             f"python {v.get('python')}, mujoco {v.get('mujoco')}, gymnasium {v.get('gymnasium')}, "
+             f"surg-envs {v.get('surg-envs')}; {results['repeats']} repeat(s) of {results['steps_per_repeat']} steps"
+             + (" (quick mode: not representative)" if results["quick"] else ""), ""]
+    lines += ["| env | steps/s (min / median / max) | sim s per wall s | reset (ms) | raw physics steps/s | "
+              "overhead factor | vs Reacher-v5 |", "|---|---|---|---|---|---|---|"]
+    rv = results["reacher_v5"].get("steps_per_s")
+    if rv:
+        lines.append(f"| Reacher-v5 | {_m(rv, 'min')} / {_m(rv)} / {_m(rv, 'max')} | - | - | - | - | 1.00 |")
+    for env_id, r in results["envs"].items():
+        s = r["steps_per_s"]
+        ratio = f"{r['ratio_to_reacher_v5']:.2f}" if r["ratio_to_reacher_v5"] else "-"
+        lines.append(f"| {env_id} | {_m(s, 'min')} / {_m(s)} / {_m(s, 'max')} | {_m(r['sim_s_per_wall_s'])} | "
+                     f"{_m(r['reset_ms'], fmt='{:.2f}')} | {_m(r['raw_physics_steps_per_s'])} | "
+                     f"{r['overhead_factor']:.2f} | {ratio} |")
+    lines += ["", f"Targets: >= {t['steps_per_s']:,.0f} steps/s, >= {t['sim_s_per_wall_s']:.0f} simulated s per wall "
+              f"s, overhead factor <= {t['overhead_factor']}, 84x84 rendering >= {t['fps_84']:.0f} frames/s, "
+              f"act() <= {t['act_us']:.0f} us (trocar).", ""]
+    lines += ["| env | vectorised | 1 worker | 2 workers | 4 workers |", "|---|---|---|---|---|"]
+    for env_id, r in results["envs"].items():
+        for kind, vals in r["vector_steps_per_s"].items():
+            lines.append(f"| {env_id} | {kind} | " + " | ".join(f"{vals[k]:,.0f}" for k in ("1", "2", "4")) + " |")
+    lines += ["", "| env | rgb_array 84x84 frames/s | 640x480 frames/s |", "|---|---|---|"]
+    for env_id, r in results["envs"].items():
+        if "render_fps" in r:
+            lines.append(f"| {env_id} | {_m(r['render_fps']['84x84'], fmt='{:,.0f}')} | "
+                         f"{_m(r['render_fps']['640x480'], fmt='{:,.0f}')} |")
+    lines += ["", "| env | policy | act() us (min / median / max) |", "|---|---|---|"]
+    for env_id, r in results["envs"].items():
+        for name, st in r["policy_act_us"].items():
+            lines.append(f"| {env_id} | {name} | {st['min']:.1f} / {st['median']:.1f} / {st['max']:.1f} |")
+    return "\n".join(lines)
+
+
+def write(results: dict, json_path: str | None, md_path: str | None) -> None:
+    for path, text in ((json_path, None), (md_path, markdown(results))):
+        if not path:
+            continue
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, "w") as fh:
+            if text is None:
+                json.dump(_jsonable(results), fh, indent=2)
+            else:
+                fh.write(text + "\n")
