@@ -28,6 +28,12 @@ ENVS: tuple[EnvEntry, ...] = (
         description="Follow a surgeon's 4-DOF command through a compliant trocar while keeping the lateral "
                     "trocar force near zero; penetration depth unknown (Krupa et al.).",
     ),
+    EnvEntry(
+        id=f"{NAMESPACE}/BeatingHeart-v0",
+        entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
+        description="Hold a tool at a fixed pose relative to a heart surface moving with respiration composed "
+                    "with heartbeat in SE(3), with ventilator and ECG phase (Duindam & Sastry).",
+    ),
 )
 
 

@@ -1,0 +1,185 @@
+"""Rigid-motion math on NumPy arrays (no other dependency): unit quaternions, SO(3) exponential/log, SE(3)
+homogeneous matrices, twists and adjoints in the notation of Duindam & Sastry, Sec. II.
+
+Quaternions are ``(w, x, y, z)`` with the Hamilton product, ``quat_mul(q, p) <-> R(q) R(p)``. The paper's Grassman
+product of Eq. 3, ``(q0, q) o (p0, p) = (q0 p0 - q.p, q0 p + p0 q + p x q)``, is the Hamilton product with its
+arguments swapped: ``q o p = quat_mul(p, q)``. So the paper's ``Q = Q_h o Q_d`` (Eq. 9) is ``quat_mul(Q_d, Q_h)``,
+the quaternion of ``R_d R_h`` (Eq. 7).
+
+A twist is ``T = (omega, v)`` (Eq. 4, angular part first). For a pose ``H_b^a`` the twist ``T_b^{a,a}`` (``c = a``
+in Eq. 5) has ``omega`` the angular velocity in frame a and ``v = p_dot - omega x p``.
+
+Functions accept leading batch dimensions where that is natural.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def hat(w: np.ndarray) -> np.ndarray:
+    """The skew matrix ``w^`` with ``w^ x = w x x`` (batched over leading dims)."""
+    w = np.asarray(w, dtype=float)
+    out = np.zeros(w.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -w[..., 2], w[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = w[..., 2], -w[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -w[..., 1], w[..., 0]
+    return out
+
+
+def quat_mul(q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Hamilton product ``q * p`` (quaternion of ``R(q) R(p)``)."""
+    q, p = np.asarray(q, dtype=float), np.asarray(p, dtype=float)
+    w1, x1, y1, z1 = np.moveaxis(q, -1, 0)
+    w2, x2, y2, z2 = np.moveaxis(p, -1, 0)
+    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], axis=-1)
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    q = np.array(q, dtype=float)
+    q[..., 1:] *= -1.0
+    return q
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q, dtype=float)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quat_canonical(q: np.ndarray) -> np.ndarray:
+    """The sign of ``q`` with ``w >= 0`` (q and -q are the same rotation)."""
+    q = np.asarray(q, dtype=float)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def quat_to_mat(q: np.ndarray) -> np.ndarray:
+    q = quat_normalize(q)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    out = np.empty(q.shape[:-1] + (3, 3))
+    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    out[..., 0, 1] = 2 * (x * y - w * z)
+    out[..., 0, 2] = 2 * (x * z + w * y)
+    out[..., 1, 0] = 2 * (x * y + w * z)
+    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    out[..., 1, 2] = 2 * (y * z - w * x)
+    out[..., 2, 0] = 2 * (x * z - w * y)
+    out[..., 2, 1] = 2 * (y * z + w * x)
+    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return out
+
+
+def mat_to_quat(r: np.ndarray) -> np.ndarray:
+    """Rotation matrix to unit quaternion (w >= 0), numerically stable (Shepperd's method), batched."""
+    r = np.asarray(r, dtype=float)
+    flat = r.reshape(-1, 3, 3)
+    out = np.empty((flat.shape[0], 4))
+    for i, m in enumerate(flat):
+        tr = m[0, 0] + m[1, 1] + m[2, 2]
+        if tr > 0:
+            s = 2.0 * np.sqrt(tr + 1.0)
+            q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+        elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+            s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+            q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+        elif m[1, 1] > m[2, 2]:
+            s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+            q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+        else:
+            s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+            q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+        out[i] = q
+    return quat_canonical(quat_normalize(out)).reshape(r.shape[:-2] + (4,))
+
+
+def quat_from_rotvec(r: np.ndarray) -> np.ndarray:
+    """Exponential coordinates (axis * angle, rad) to unit quaternion."""
+    r = np.asarray(r, dtype=float)
+    theta = np.linalg.norm(r, axis=-1, keepdims=True)
+    half = 0.5 * theta
+    # sin(theta/2)/theta, with its limit 1/2 at 0
+    k = np.where(theta > 1e-12, np.sin(half) / np.where(theta > 1e-12, theta, 1.0), 0.5 - theta**2 / 48.0)
+    return np.concatenate([np.cos(half), k * r], axis=-1)
+
+
+def rotvec_from_quat(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion to exponential coordinates (angle in [0, pi])."""
+    q = quat_canonical(quat_normalize(q))
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., :1])
+    k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return k * v
+
+
+def exp_so3(r: np.ndarray) -> np.ndarray:
+    return quat_to_mat(quat_from_rotvec(r))
+
+
+def log_so3(m: np.ndarray) -> np.ndarray:
+    return rotvec_from_quat(mat_to_quat(m))
+
+
+def rotation_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Angle (rad) of the rotation between two unit quaternions."""
+    d = np.abs(np.sum(quat_normalize(q1) * quat_normalize(q2), axis=-1))
+    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+
+
+def pose(r: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Homogeneous matrix of Eq. 1 from a rotation matrix and a position."""
+    r, p = np.asarray(r, dtype=float), np.asarray(p, dtype=float)
+    h = np.zeros(r.shape[:-2] + (4, 4))
+    h[..., :3, :3] = r
+    h[..., :3, 3] = p
+    h[..., 3, 3] = 1.0
+    return h
+
+
+def pose_inv(h: np.ndarray) -> np.ndarray:
+    r = np.swapaxes(h[..., :3, :3], -1, -2)
+    return pose(r, -np.einsum("...ij,...j->...i", r, h[..., :3, 3]))
+
+
+def adjoint(h: np.ndarray) -> np.ndarray:
+    """``Ad_H = [[R, 0], [p^ R, R]]`` for twists ``(omega, v)`` (Sec. II)."""
+    r, p = h[..., :3, :3], h[..., :3, 3]
+    out = np.zeros(h.shape[:-2] + (6, 6))
+    out[..., :3, :3] = r
+    out[..., 3:, 3:] = r
+    out[..., 3:, :3] = hat(p) @ r
+    return out
+
+
+def ad(t: np.ndarray) -> np.ndarray:
+    """``ad_T = [[omega^, 0], [v^, omega^]]`` (Sec. II)."""
+    t = np.asarray(t, dtype=float)
+    out = np.zeros(t.shape[:-1] + (6, 6))
+    wh = hat(t[..., :3])
+    out[..., :3, :3] = wh
+    out[..., 3:, 3:] = wh
+    out[..., 3:, :3] = hat(t[..., 3:])
+    return out
+
+
+def twist_from_motion(p: np.ndarray, p_dot: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """``T_b^{a,a} = (omega, p_dot - omega x p)`` for a frame at ``p`` moving with ``p_dot`` and angular velocity
+    ``omega`` (all in frame a)."""
+    return np.concatenate([omega, p_dot - np.cross(omega, p)], axis=-1)
+
+
+def twist_dot_from_motion(p, p_dot, p_ddot, omega, omega_dot) -> np.ndarray:
+    """Time derivative of :func:`twist_from_motion`: ``(omega_dot, p_ddot - omega_dot x p - omega x p_dot)``."""
+    return np.concatenate([omega_dot, p_ddot - np.cross(omega_dot, p) - np.cross(omega, p_dot)], axis=-1)
+
+
+def quat_angular_velocity(q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
+    """Spatial angular velocity of a unit quaternion trajectory: ``omega = 2 vec(q_dot * conj(q))``."""
+    return 2.0 * quat_mul(q_dot, quat_conj(q))[..., 1:]
+
+
+def quat_angular_acceleration(q: np.ndarray, q_ddot: np.ndarray) -> np.ndarray:
+    """``omega_dot = 2 vec(q_ddot * conj(q))`` (the ``q_dot * conj(q_dot)`` term is a scalar for unit q)."""
+    return 2.0 * quat_mul(q_ddot, quat_conj(q))[..., 1:]

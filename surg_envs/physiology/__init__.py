@@ -1,0 +1,1 @@
+"""Physiological signals: heart-surface motion (SE(3)), breathing and heartbeat timing, ECG, recordings."""

@@ -1,0 +1,114 @@
+"""Synthetic ECG consistent with a beat schedule, and a causal R-peak detector that derives the cardiac phase
+the way a monitor would (Duindam & Sastry's footnote: a linear ramp from 0 to 1 between QRS complexes).
+
+A monitor cannot see the next QRS complex, so the causal phase extrapolates the ramp with the last RR interval:
+``phi = (t - t_R) / RR_last``, held just below 1 until the next detection resets it to 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from surg_envs.physiology.timing import CycleSchedule
+
+# P, Q, R, S, T waves: (time offset from the R peak in s at RR = 1 s, amplitude mV, width s); offsets of P and T
+# scale with sqrt(RR) (Bazett), the QRS does not
+_WAVES = ((-0.20, 0.15, 0.025, True), (-0.025, -0.12, 0.008, False), (0.0, 1.2, 0.010, False),
+          (0.025, -0.25, 0.008, False), (0.30, 0.30, 0.055, True))
+DEFAULT_FS = 500.0
+
+
+def synthesize_ecg(beats: CycleSchedule, t0: float, t1: float, fs: float = DEFAULT_FS,
+                   rng: np.random.Generator | None = None, noise_std: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """Sample an ECG (mV) on ``[t0, t1)`` at ``fs`` Hz whose R peaks sit at the schedule's beat times.
+
+    Returns ``(times, ecg)``. Noise: white (``noise_std`` mV) plus a slow baseline wander, from ``rng``.
+    """
+    t = np.arange(int(np.floor(t0 * fs)), int(np.ceil(t1 * fs))) / fs
+    ecg = np.zeros_like(t)
+    starts = beats.starts
+    rr = np.diff(starts)
+    for k in range(starts.size - 1):
+        tr, scale = starts[k], np.sqrt(rr[k])
+        lo, hi = np.searchsorted(t, [tr - 0.4 * scale, tr + 0.6 * scale])
+        if hi <= lo:
+            continue
+        tt = t[lo:hi] - tr
+        amp = beats.amplitudes[k]
+        for off, a, w, scales in _WAVES:
+            c = off * scale if scales else off
+            ecg[lo:hi] += a * (amp if a > 0.5 else 1.0) * np.exp(-0.5 * ((tt - c) / w) ** 2)
+    if rng is not None:
+        ecg += noise_std * rng.standard_normal(t.size)
+        f, ph = rng.uniform(0.15, 0.3), rng.uniform(0, 2 * np.pi)
+        ecg += 0.05 * np.sin(2 * np.pi * f * t + ph)
+    return t, ecg
+
+
+def detect_r_peaks(ecg: np.ndarray, fs: float, refractory_s: float = 0.25, window_s: float = 2.0,
+                   rel_threshold: float = 0.6) -> tuple[np.ndarray, np.ndarray]:
+    """Causal R-peak detection: sample ``n-1`` is a peak when it exceeds ``rel_threshold`` times the running
+    range (running maximum minus running minimum) of the previous ``window_s`` seconds above the running minimum,
+    is a local maximum, and lies beyond the refractory period of the last peak. Decided at sample ``n`` (one
+    sample of latency). Nothing is detected in the first ``window_s / 2`` seconds (warm-up).
+
+    Returns ``(peak_indices, detection_indices)``.
+    """
+    ecg = np.asarray(ecg, dtype=float)
+    n_win = max(3, int(window_s * fs))
+    refractory = int(refractory_s * fs)
+    peaks, detections = [], []
+    last = -refractory - 1
+    # running max/min over the past window (causal), computed in blocks for speed
+    from collections import deque
+
+    qmax: deque = deque()
+    qmin: deque = deque()
+    for n in range(1, ecg.size):
+        i = n - 1
+        x = ecg[i]
+        while qmax and ecg[qmax[-1]] <= x:
+            qmax.pop()
+        qmax.append(i)
+        while qmin and ecg[qmin[-1]] >= x:
+            qmin.pop()
+        qmin.append(i)
+        if qmax[0] <= i - n_win:
+            qmax.popleft()
+        if qmin[0] <= i - n_win:
+            qmin.popleft()
+        if i < n_win // 2 or i - last <= refractory:  # warm-up: the running range needs a beat in it
+            continue
+        hi, lo = ecg[qmax[0]], ecg[qmin[0]]
+        if hi - lo <= 0:
+            continue
+        if x - lo > rel_threshold * (hi - lo) and x >= ecg[i - 1] and x > ecg[n]:
+            peaks.append(i)
+            detections.append(n)
+            last = i
+    return np.array(peaks, dtype=int), np.array(detections, dtype=int)
+
+
+class MonitorPhase:
+    """The cardiac phase a monitor derives causally from detected R peaks.
+
+    Args:
+        peak_times: times of the detected R peaks (s). detect_times: when each was detected (s).
+        nominal_period: RR interval assumed before two peaks have been seen (s).
+    """
+
+    def __init__(self, peak_times: np.ndarray, detect_times: np.ndarray, nominal_period: float):
+        self.peak_times = np.asarray(peak_times, dtype=float)
+        self.detect_times = np.asarray(detect_times, dtype=float)
+        self.nominal_period = float(nominal_period)
+
+    def phase(self, t: float) -> float:
+        k = int(np.searchsorted(self.detect_times, t, side="right")) - 1
+        if k < 0:
+            return 0.0
+        rr = self.peak_times[k] - self.peak_times[k - 1] if k >= 1 else self.nominal_period
+        return float(min(max((t - self.peak_times[k]) / rr, 0.0), 1.0 - 1e-9))
+
+    def period(self, t: float) -> float:
+        k = int(np.searchsorted(self.detect_times, t, side="right")) - 1
+        return float(self.peak_times[k] - self.peak_times[k - 1]) if k >= 1 else self.nominal_period

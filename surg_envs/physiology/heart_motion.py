@@ -1,0 +1,118 @@
+"""Quasi-periodic SE(3) motion of an area of interest on the heart surface (Duindam & Sastry, Sec. III-A).
+
+The pose is the group product of Eq. 7, ``H_h^0(t) = H_d^0(phi_d(t)) H_h^d(phi_h(t))``: a respiratory component
+periodic in the ventilator phase ``phi_d`` and a cardiac component periodic in the cardiac phase ``phi_h``
+(Eq. 6). Each component has translation and rotation, each a Fourier series in its phase with several harmonics
+(not a pure sinusoid), written so that the component is the identity at phase 0. That fixes the gauge of Sec.
+III-A: ``p_h^d(0) = 0`` and ``R_d^0(0) = I``; the respiratory component also carries the patch's rest position.
+
+Units: metres, radians; phases in [0, 1). Usable without the env.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from baselines import se3
+
+DEG = np.pi / 180.0
+
+
+@dataclass(frozen=True)
+class PeriodicComponent:
+    """A periodic rigid motion ``H(phi)``: exponential coordinates ``r(phi)`` and translation ``p(phi)``,
+    ``x(phi) = sum_k a_k (cos(2 pi k phi) - 1) + b_k sin(2 pi k phi)`` (so ``H(0) = I``).
+
+    ``rot_cos``, ``rot_sin``, ``pos_cos``, ``pos_sin`` have shape (harmonics, 3).
+    """
+
+    rot_cos: np.ndarray
+    rot_sin: np.ndarray
+    pos_cos: np.ndarray
+    pos_sin: np.ndarray
+
+    def coords(self, phi, scale=1.0) -> tuple[np.ndarray, np.ndarray]:
+        """``(r, p)`` at phases ``phi`` (any shape); ``scale`` multiplies the displacement (beat amplitude)."""
+        phi = np.asarray(phi, dtype=float)
+        k = np.arange(1, self.rot_cos.shape[0] + 1)
+        ang = 2.0 * np.pi * phi[..., None] * k
+        c, s = np.cos(ang) - 1.0, np.sin(ang)
+        r = c @ self.rot_cos + s @ self.rot_sin
+        p = c @ self.pos_cos + s @ self.pos_sin
+        scale = np.asarray(scale, dtype=float)[..., None]
+        return r * scale, p * scale
+
+    def pose(self, phi, scale=1.0) -> tuple[np.ndarray, np.ndarray]:
+        """``(quaternion, position)`` of ``H(phi)``."""
+        r, p = self.coords(phi, scale)
+        return se3.quat_from_rotvec(r), p
+
+    def amplitude(self) -> tuple[float, float]:
+        """Peak rotation angle (rad) and peak displacement (m) over one period (sampled)."""
+        r, p = self.coords(np.linspace(0, 1, 721))
+        return float(np.linalg.norm(r, axis=-1).max()), float(np.linalg.norm(p, axis=-1).max())
+
+
+def respiratory_default() -> PeriodicComponent:
+    """Breathing: about 5 mm caudal-cranial (x) translation with a smaller anterior (z) part, and a rotation of
+    1.5 deg about y (Shechter et al., 2004: 4.9 +- 1.9 mm, 1.5 +- 0.9 deg); two harmonics give the longer
+    expiratory plateau of mechanical ventilation."""
+    z = np.zeros((3, 3))
+    rot_cos, rot_sin = z.copy(), z.copy()
+    pos_cos, pos_sin = z.copy(), z.copy()
+    pos_cos[0] = [-2.2e-3, 0.0, -0.6e-3]
+    pos_cos[1] = [-0.3e-3, 0.0, -0.1e-3]
+    pos_sin[1] = [0.4e-3, 0.2e-3, 0.0]
+    rot_cos[0] = [0.0, -0.70 * DEG, 0.0]
+    rot_cos[1] = [-0.10 * DEG, -0.08 * DEG, 0.0]
+    rot_sin[1] = [0.0, 0.12 * DEG, 0.05 * DEG]
+    return PeriodicComponent(rot_cos, rot_sin, pos_cos, pos_sin)
+
+
+def cardiac_default() -> PeriodicComponent:
+    """Heartbeat: a few millimetres of mostly normal (z) and lateral motion with a fast systolic stroke and slow
+    diastolic return (five harmonics), and a twist of a few degrees about the normal."""
+    h = 5
+    rot_cos, rot_sin = np.zeros((h, 3)), np.zeros((h, 3))
+    pos_cos, pos_sin = np.zeros((h, 3)), np.zeros((h, 3))
+    # sawtooth-like shape: harmonics decaying as 1/k give a sharp contraction
+    for k in range(1, h + 1):
+        w = 1.0 / k
+        pos_sin[k - 1] = np.array([0.9e-3, -0.6e-3, 2.0e-3]) * w
+        pos_cos[k - 1] = np.array([0.3e-3, 0.2e-3, -0.5e-3]) * w * (1 if k % 2 else -1)
+        rot_sin[k - 1] = np.array([0.6 * DEG, 0.4 * DEG, 1.5 * DEG]) * w
+        rot_cos[k - 1] = np.array([0.1 * DEG, -0.2 * DEG, 0.3 * DEG]) * w
+    return PeriodicComponent(rot_cos, rot_sin, pos_cos, pos_sin)
+
+
+class HeartMotionModel:
+    """``H_h^0 = H_d^0(phi_d) H_h^d(phi_h)`` (Eq. 7) with ``H_d^0 = [R_d, rest + p_d]``.
+
+    Args:
+        respiratory, cardiac: the two periodic components.
+        rest_position: position of the area of interest at phase (0, 0) in the world (m).
+        respiration_scale: multiplies the respiratory displacement (set 0 to switch breathing off).
+    """
+
+    def __init__(self, respiratory: PeriodicComponent | None = None, cardiac: PeriodicComponent | None = None,
+                 rest_position=(0.0, 0.0, 0.1), respiration_scale: float = 1.0, cardiac_scale: float = 1.0):
+        self.respiratory = respiratory or respiratory_default()
+        self.cardiac = cardiac or cardiac_default()
+        self.rest_position = np.asarray(rest_position, dtype=float)
+        self.respiration_scale = float(respiration_scale)
+        self.cardiac_scale = float(cardiac_scale)
+
+    def components(self, phi_d, phi_h, beat_scale=1.0):
+        """``((q_d, p_d), (q_h, p_h))``: the respiratory pose ``H_d^0`` (rest position included) and the cardiac
+        pose ``H_h^d``."""
+        q_d, p_d = self.respiratory.pose(phi_d, self.respiration_scale)
+        q_h, p_h = self.cardiac.pose(phi_h, self.cardiac_scale * np.asarray(beat_scale, dtype=float))
+        return (q_d, p_d + self.rest_position), (q_h, p_h)
+
+    def pose(self, phi_d, phi_h, beat_scale=1.0) -> tuple[np.ndarray, np.ndarray]:
+        """``(q, p)`` of ``H_h^0``: ``q = q_d * q_h``, ``p = p_d + R_d p_h`` (Eq. 7)."""
+        (q_d, p_d), (q_h, p_h) = self.components(phi_d, phi_h, beat_scale)
+        r_d = se3.quat_to_mat(q_d)
+        return se3.quat_mul(q_d, q_h), p_d + np.einsum("...ij,...j->...i", r_d, p_h)

@@ -1,0 +1,67 @@
+"""Breathing and heartbeat timing: cycle start times, and the phase as a linear ramp between them.
+
+The cardiac phase follows the paper's footnote (Duindam & Sastry, Sec. III): a linear interpolation from 0 to 1
+between consecutive beats. Variability (slow rate drift, beat-to-beat jitter, premature beats) is drawn from the
+generator passed in (the env's ``np_random``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class CycleSchedule:
+    """Cycle start times ``t_0 < t_1 < ...``; ``phase(t) = (t - t_k) / (t_{k+1} - t_k)`` on ``[t_k, t_{k+1})``."""
+
+    def __init__(self, starts: np.ndarray, amplitudes: np.ndarray | None = None):
+        starts = np.asarray(starts, dtype=float)
+        if starts.ndim != 1 or starts.size < 2 or np.any(np.diff(starts) <= 0):
+            raise ValueError("cycle start times must be a strictly increasing sequence of at least two values")
+        self.starts = starts
+        self.amplitudes = np.ones(starts.size) if amplitudes is None else np.asarray(amplitudes, dtype=float)
+
+    def index(self, t) -> np.ndarray:
+        k = np.searchsorted(self.starts, t, side="right") - 1
+        return np.clip(k, 0, self.starts.size - 2)
+
+    def phase(self, t) -> np.ndarray:
+        k = self.index(t)
+        t0, t1 = self.starts[k], self.starts[k + 1]
+        return np.clip((np.asarray(t) - t0) / (t1 - t0), 0.0, 1.0 - 1e-12)
+
+    def period(self, t) -> np.ndarray:
+        k = self.index(t)
+        return self.starts[k + 1] - self.starts[k]
+
+    def amplitude(self, t) -> np.ndarray:
+        return self.amplitudes[self.index(t)]
+
+
+def random_schedule(rng: np.random.Generator, mean_period: float, t_start: float, t_end: float,
+                    drift_std: float, jitter_std: float, amplitude_std: float = 0.0,
+                    premature_prob: float = 0.0) -> CycleSchedule:
+    """Cycles covering ``[t_start, t_end]``: period ``mean_period * exp(drift) * (1 + jitter)`` where ``drift`` is a
+    slow AR(1) process (correlation 0.95 per cycle, stationary std ``drift_std``) and ``jitter`` white
+    (``jitter_std``). With ``premature_prob``, a cycle is premature (60 % of the period) and followed by a
+    compensatory pause (140 %), as for a premature ventricular contraction. Amplitudes ``~ N(1, amplitude_std)``,
+    premature beats weaker (60 %)."""
+    rho = 0.95
+    drift = rng.normal(0.0, drift_std)
+    t = t_start - rng.uniform(0.0, mean_period)  # a random phase at t_start
+    starts, amps = [t], []
+    pending_pause = False
+    while starts[-1] <= t_end + 2 * mean_period:
+        drift = rho * drift + np.sqrt(1 - rho**2) * drift_std * rng.standard_normal()
+        period = mean_period * np.exp(drift) * (1.0 + jitter_std * rng.standard_normal())
+        amp = 1.0 + amplitude_std * rng.standard_normal()
+        if pending_pause:
+            period *= 1.4
+            pending_pause = False
+        elif premature_prob > 0 and rng.random() < premature_prob:
+            period *= 0.6
+            amp *= 0.6
+            pending_pause = True
+        starts.append(starts[-1] + max(period, 0.2 * mean_period))
+        amps.append(max(amp, 0.1))
+    amps.append(1.0)
+    return CycleSchedule(np.array(starts), np.array(amps))
