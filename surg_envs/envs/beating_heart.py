@@ -334,9 +334,9 @@ class BeatingHeartEnv(MujocoTaskEnv):
         """``(Delta, E)`` at time ``t``."""
         delta, angle = self.delta0, self.rotation0
         if self.reference_schedule == "fig4":
-            if t >= 7.0:
+            if t >= 7.0 - 1e-9:
                 angle += 90.0 * DEG
-            if t >= 14.0:
+            if t >= 14.0 - 1e-9:
                 delta = self.delta_after_fig4
         return delta, rot_z(angle)
 

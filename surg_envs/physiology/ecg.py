@@ -34,7 +34,9 @@ def synthesize_ecg(beats: CycleSchedule, t0: float, t1: float, fs: float = DEFAU
         if hi <= lo:
             continue
         tt = t[lo:hi] - tr
-        amp = beats.amplitudes[k]
+        # the R wave varies with the beat, by half the mechanical amplitude variation (a weak premature beat
+        # still has a clear QRS complex)
+        amp = 1.0 + 0.5 * (beats.amplitudes[k] - 1.0)
         for off, a, w, scales in _WAVES:
             c = off * scale if scales else off
             ecg[lo:hi] += a * (amp if a > 0.5 else 1.0) * np.exp(-0.5 * ((tt - c) / w) ** 2)
@@ -46,7 +48,7 @@ def synthesize_ecg(beats: CycleSchedule, t0: float, t1: float, fs: float = DEFAU
 
 
 def detect_r_peaks(ecg: np.ndarray, fs: float, refractory_s: float = 0.25, window_s: float = 2.0,
-                   rel_threshold: float = 0.6) -> tuple[np.ndarray, np.ndarray]:
+                   rel_threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
     """Causal R-peak detection: sample ``n-1`` is a peak when it exceeds ``rel_threshold`` times the running
     range (running maximum minus running minimum) of the previous ``window_s`` seconds above the running minimum,
     is a local maximum, and lies beyond the refractory period of the last peak. Decided at sample ``n`` (one

@@ -37,7 +37,7 @@
   <worldbody>
     <light name="key" pos="0.3 -0.3 0.8" dir="-0.3 0.3 -1" directional="true" castshadow="false" diffuse="0.5 0.5 0.5"/>
     <geom name="floor" type="plane" pos="0 0 0" size="0.5 0.5 0.02" material="table"/>
-    <camera name="overview" pos="0.28 -0.28 0.26" xyaxes="0.707 0.707 0 -0.35 0.35 0.87" fovy="45"/>
+    <camera name="overview" pos="0.14 -0.16 0.2" mode="targetbody" target="heart" fovy="45"/>
 
     <!-- the area of interest: origin on the surface, z along the outward normal -->
     <body name="heart" mocap="true" pos="0 0 0.1">
