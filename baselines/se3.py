@@ -27,11 +27,26 @@ def hat(w: np.ndarray) -> np.ndarray:
     return out
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` (batched); faster than ``np.cross`` for small arrays."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.ndim == 1 and b.ndim == 1:
+        a0, a1, a2 = a.tolist()
+        b0, b1, b2 = b.tolist()
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    return np.cross(a, b)
+
+
 def quat_mul(q: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Hamilton product ``q * p`` (quaternion of ``R(q) R(p)``)."""
     q, p = np.asarray(q, dtype=float), np.asarray(p, dtype=float)
-    w1, x1, y1, z1 = np.moveaxis(q, -1, 0)
-    w2, x2, y2, z2 = np.moveaxis(p, -1, 0)
+    if q.ndim == 1 and p.ndim == 1:
+        w1, x1, y1, z1 = q.tolist()
+        w2, x2, y2, z2 = p.tolist()
+        return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                         w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    w1, x1, y1, z1 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    w2, x2, y2, z2 = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
     return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
                      w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
@@ -57,7 +72,12 @@ def quat_canonical(q: np.ndarray) -> np.ndarray:
 
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
     q = quat_normalize(q)
-    w, x, y, z = np.moveaxis(q, -1, 0)
+    if q.ndim == 1:
+        w, x, y, z = q.tolist()
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     out = np.empty(q.shape[:-1] + (3, 3))
     out[..., 0, 0] = 1 - 2 * (y * y + z * z)
     out[..., 0, 1] = 2 * (x * y - w * z)
@@ -167,12 +187,12 @@ def ad(t: np.ndarray) -> np.ndarray:
 def twist_from_motion(p: np.ndarray, p_dot: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """``T_b^{a,a} = (omega, p_dot - omega x p)`` for a frame at ``p`` moving with ``p_dot`` and angular velocity
     ``omega`` (all in frame a)."""
-    return np.concatenate([omega, p_dot - np.cross(omega, p)], axis=-1)
+    return np.concatenate([omega, p_dot - cross(omega, p)], axis=-1)
 
 
 def twist_dot_from_motion(p, p_dot, p_ddot, omega, omega_dot) -> np.ndarray:
     """Time derivative of :func:`twist_from_motion`: ``(omega_dot, p_ddot - omega_dot x p - omega x p_dot)``."""
-    return np.concatenate([omega_dot, p_ddot - np.cross(omega_dot, p) - np.cross(omega, p_dot)], axis=-1)
+    return np.concatenate([omega_dot, p_ddot - cross(omega_dot, p) - cross(omega, p_dot)], axis=-1)
 
 
 def quat_angular_velocity(q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:

@@ -348,7 +348,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
         rng = self.np_random
         self._make_signals()
         mujoco.mj_resetData(self.model, self.data)
-        q_h, p_h = self.heart_pose(0.0)
+        q_h, p_h = self._heart_now = self.heart_pose(0.0)
         delta, e = self.reference(0.0)
         r_h = se3.quat_to_mat(q_h)
         axis = rng.normal(size=3)
@@ -365,6 +365,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self._reset_warnings()
         self._n_clipped = 0
         self._delta, self._e = delta, e
+        self._e_quat = se3.mat_to_quat(e)
         obs = self._observation()
         info = self._info(0.0)
         info.update(reward_terms={k: 0.0 for k in self.rewards.weights}, reward_weights=dict(self.rewards.weights))
@@ -383,7 +384,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
         if not self._step_physics():
             return self._unstable_step()
         t = float(self.data.time)
-        q_h, p_h = self.heart_pose(t)
+        q_h, p_h = self._heart_now = self.heart_pose(t)
         d = self.data
         d.mocap_pos[self._mocap] = p_h
         d.mocap_quat[self._mocap] = q_h
@@ -392,6 +393,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
         prev = (self._delta, self._e)
         self._delta, self._e = self.reference(t)
         changed = prev[0] != self._delta or not np.array_equal(prev[1], self._e)
+        if changed:
+            self._e_quat = se3.mat_to_quat(self._e)
         obs = self._observation()
         info = self._info(t)
         terms = {"position": info["J_tran"], "orientation": info["J_rot"]}
@@ -434,14 +437,14 @@ class BeatingHeartEnv(MujocoTaskEnv):
         w_b = d.qvel[3:6]
         w = r @ w_b
         alpha, a = acc[:3], acc[3:]
-        p_ddot = a + np.cross(alpha, p) + np.cross(w, p_dot)
+        p_ddot = a + se3.cross(alpha, p) + se3.cross(w, p_dot)
         d.qfrc_applied[:3] = self._tool_mass * p_ddot
         inertia = self._tool_inertia
-        d.qfrc_applied[3:6] = inertia * (r.T @ alpha) + np.cross(w_b, inertia * w_b)
+        d.qfrc_applied[3:6] = inertia * (r.T @ alpha) + se3.cross(w_b, inertia * w_b)
 
     def relative_pose(self, t: float) -> np.ndarray:
         """``H_r^h`` with the true heart pose."""
-        q_h, p_h = self.heart_pose(t)
+        q_h, p_h = self._heart_now if t == self.data.time else self.heart_pose(t)
         q_r, p_r = self.tool_pose()
         h_h, h_r = se3.pose(se3.quat_to_mat(q_h), p_h), se3.pose(se3.quat_to_mat(q_r), p_r)
         return se3.pose_inv(h_h) @ h_r
@@ -449,7 +452,10 @@ class BeatingHeartEnv(MujocoTaskEnv):
     def _observation(self) -> np.ndarray:
         t = float(self.data.time)
         rng = self.np_random
-        q_m, p_m = self.heart_pose(max(t - self.sensing_latency_s, -LEAD_IN_S))
+        if self.sensing_latency_s > 0:
+            q_m, p_m = self.heart_pose(max(t - self.sensing_latency_s, -LEAD_IN_S))
+        else:
+            q_m, p_m = self._heart_now
         if self.pose_noise_pos_m > 0:
             p_m = p_m + rng.normal(0.0, self.pose_noise_pos_m, 3)
         if self.pose_noise_rot > 0:
@@ -458,10 +464,10 @@ class BeatingHeartEnv(MujocoTaskEnv):
         phi_d, phi_h = self.observed_phases(t)
         ecg = self.ecg[min(int(np.searchsorted(self.ecg_t, t, side="right")) - 1, self.ecg.size - 1)]
         parts = [p_m, se3.quat_canonical(q_m), p_r, se3.quat_canonical(q_r), self.tool_twist(), [self._delta],
-                 se3.mat_to_quat(self._e), [math.sin(2 * math.pi * phi_d), math.cos(2 * math.pi * phi_d)],
+                 self._e_quat, [math.sin(2 * math.pi * phi_d), math.cos(2 * math.pi * phi_d)],
                  [math.sin(2 * math.pi * phi_h), math.cos(2 * math.pi * phi_h)], [ecg]]
         if self.privileged:
-            q_h, p_h = self.heart_pose(t)
+            q_h, p_h = self._heart_now
             tw, tw_dot = self.heart_twist(t)
             parts += [p_h, se3.quat_canonical(q_h), tw, tw_dot]
         obs = np.concatenate(parts).astype(np.float32)

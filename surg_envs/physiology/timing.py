@@ -20,13 +20,17 @@ class CycleSchedule:
         self.starts = starts
         self.amplitudes = np.ones(starts.size) if amplitudes is None else np.asarray(amplitudes, dtype=float)
 
-    def index(self, t) -> np.ndarray:
+    def index(self, t):
         k = np.searchsorted(self.starts, t, side="right") - 1
+        if np.ndim(k) == 0:
+            return min(max(int(k), 0), self.starts.size - 2)
         return np.clip(k, 0, self.starts.size - 2)
 
-    def phase(self, t) -> np.ndarray:
+    def phase(self, t):
         k = self.index(t)
         t0, t1 = self.starts[k], self.starts[k + 1]
+        if np.ndim(t) == 0:
+            return min(max((float(t) - t0) / (t1 - t0), 0.0), 1.0 - 1e-12)
         return np.clip((np.asarray(t) - t0) / (t1 - t0), 0.0, 1.0 - 1e-12)
 
     def period(self, t) -> np.ndarray:
