@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from baselines.heart_sync import DuindamSastryPolicy, HeartFeedbackPolicy, HeartPerfectPolicy, LinearSumPolicy
 from baselines.hybrid_force_motion import HybridAdaptivePolicy, HybridConstantPolicy, HybridLeastSquaresPolicy
 from baselines.policy import Policy
 from baselines.simple import RandomPolicy, ZeroPolicy
 
 POLICIES: dict[str, type[Policy]] = {
     cls.name: cls
-    for cls in (ZeroPolicy, RandomPolicy, HybridConstantPolicy, HybridLeastSquaresPolicy, HybridAdaptivePolicy)
+    for cls in (ZeroPolicy, RandomPolicy, HybridConstantPolicy, HybridLeastSquaresPolicy, HybridAdaptivePolicy,
+                DuindamSastryPolicy, HeartFeedbackPolicy, LinearSumPolicy, HeartPerfectPolicy)
 }
 
 

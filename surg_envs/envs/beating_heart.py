@@ -11,7 +11,7 @@ from gymnasium import spaces
 from baselines import se3
 from surg_envs.mujoco_env import MujocoTaskEnv
 from surg_envs.physiology.ecg import DEFAULT_FS, MonitorPhase, detect_r_peaks, synthesize_ecg
-from surg_envs.physiology.heart_motion import HeartMotionModel
+from surg_envs.physiology.heart_motion import HeartMotionModel, PeriodicComponent, respiratory_default
 from surg_envs.physiology.recordings import (
     RecordingError,
     load_ecg,
@@ -113,9 +113,10 @@ class BeatingHeartEnv(MujocoTaskEnv):
 
     ## Arguments
     ``control_freq`` (100 Hz), ``physics_dt`` (0.002 s), ``horizon_s``, ``action_mode``, acceleration and velocity
-    limits, ``twist_gain``, ``respiration_period`` (4.0 s), ``heart_period`` (1.1 s), ``rate_drift_std`` (0.03),
+    limits (5 m/s^2, 50 rad/s^2, 0.2 m/s, 2 rad/s), ``twist_gain``, ``respiration_period`` (4.0 s), ``heart_period`` (1.1 s), ``rate_drift_std`` (0.03),
     ``beat_jitter_std`` (0.02), ``beat_amplitude_std`` (0.05), ``arrhythmia`` (False) with
-    ``premature_beat_prob`` (0.1), ``respiration_scale``/``cardiac_scale`` (1.0), ``pose_noise_pos_m`` (1e-4),
+    ``premature_beat_prob`` (0.1), ``respiration_scale``/``cardiac_scale`` (1.0), ``respiration_rotation_scale``
+    (1.0; multiplies the respiratory rotation only, for stress tests of the rotation coupling), ``pose_noise_pos_m`` (1e-4),
     ``pose_noise_rot_deg`` (0.1), ``sensing_latency_s`` (0), ``ecg_noise_mv`` (0.02), ``ecg`` (a real ECG:
     ``(samples, fs)`` or a ``.npz``/``.npy`` path, with ``ecg_fs`` for ``.npy``; sample 0 is at t = -3 s),
     ``heart_recording`` (``.npz`` path or mapping, see ``surg_envs/physiology/recordings.py``), ``delta``
@@ -136,8 +137,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
         physics_dt: float = 0.002,
         horizon_s: float = 20.0,
         action_mode: str = "acceleration",
-        max_linear_acceleration: float = 3.0,
-        max_angular_acceleration: float = 30.0,
+        max_linear_acceleration: float = 5.0,
+        max_angular_acceleration: float = 50.0,
         max_linear_velocity: float = 0.2,
         max_angular_velocity: float = 2.0,
         twist_gain: float = 50.0,
@@ -149,6 +150,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
         arrhythmia: bool = False,
         premature_beat_prob: float = 0.1,
         respiration_scale: float = 1.0,
+        respiration_rotation_scale: float = 1.0,
         cardiac_scale: float = 1.0,
         pose_noise_pos_m: float = 1e-4,
         pose_noise_rot_deg: float = 0.1,
@@ -185,7 +187,11 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self.beat_amplitude_std = check_number("beat_amplitude_std", beat_amplitude_std, 0.0, 0.5)
         self.arrhythmia = bool(arrhythmia)
         self.premature_beat_prob = check_number("premature_beat_prob", premature_beat_prob, 0.0, 0.5)
-        self.motion = HeartMotionModel(respiration_scale=check_number("respiration_scale", respiration_scale, 0, 5),
+        resp = respiratory_default()
+        rot_scale = check_number("respiration_rotation_scale", respiration_rotation_scale, 0, 10)
+        resp = PeriodicComponent(resp.rot_cos * rot_scale, resp.rot_sin * rot_scale, resp.pos_cos, resp.pos_sin)
+        self.motion = HeartMotionModel(resp, respiration_scale=check_number("respiration_scale", respiration_scale,
+                                                                            0, 5),
                                        cardiac_scale=check_number("cardiac_scale", cardiac_scale, 0, 5))
         self.pose_noise_pos_m = check_number("pose_noise_pos_m", pose_noise_pos_m, 0.0, 0.01)
         self.pose_noise_rot = check_number("pose_noise_rot_deg", pose_noise_rot_deg, 0.0, 10.0) * DEG
@@ -489,6 +495,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
             "delta_m": self._delta, "true_ventilator_phase": phi_d, "true_cardiac_phase": phi_h,
             "observed_ventilator_phase": obs_d, "observed_cardiac_phase": obs_h,
             "phase_source": dict(self.phase_source), "time_s": t, "sim_unstable": False,
+            "true_heart_pos": (self._heart_now[1] if t == self.data.time else self.heart_pose(t)[1]).copy(),
             "termination_reason": "", "n_clipped_actions": self._n_clipped, "reference_changed": False,
         }
 

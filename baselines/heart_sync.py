@@ -1,0 +1,275 @@
+"""Beating-heart synchronisation policies: Duindam & Sastry's estimator + controller, and comparators.
+
+All four drive the same explicit controller (Eq. 16, ``baselines/heart_sync_controller.py``) and differ only in
+where the heart's pose ``H_h^0``, twist ``T_h^{0,0}`` and its derivative come from:
+
+* ``duindam_sastry``: the SE(3) quasi-periodic estimator (``baselines/heart_motion_estimation.py``), refitted
+  recursively from the measured poses and the ventilator/ECG phases, predicted analytically;
+* ``heart_feedback``: the current measured pose and a filtered finite-difference velocity, no prediction and no
+  acceleration feed-forward;
+* ``heart_linear_sum``: the separation the paper argues against, positions as a plain sum
+  ``p = p_d(phi_d) + p_h(phi_h)`` (rotation ignored in the separation; the orientation is fed back as measured);
+* ``heart_perfect``: the true heart motion (needs ``privileged=True``), an upper bound.
+
+Each sees the observation and the env's ``policy_params()`` only.
+"""
+
+from __future__ import annotations
+
+import math
+from types import MappingProxyType
+
+import numpy as np
+
+from baselines import se3
+from baselines.heart_motion_estimation import PeriodicBasis, RecursiveMotionEstimator
+from baselines.heart_sync_controller import SynchronizingController
+from baselines.policy import Policy
+
+HEART_ENVS = ("SurgEnvs/BeatingHeart-v0",)
+PREDICTION_HORIZONS_MS = (0, 20, 100)
+_NAN3 = np.full(3, np.nan)
+
+
+class HeartSyncPolicy(Policy):
+    """Eq. 16 on a heart-state source chosen by the subclass.
+
+    Parameters (all policies): ``K1`` (10), ``K2`` (40) (scalars, 6-vectors or 6x6 SPD matrices), ``k_p`` (1.0,
+    1/m^2) and ``k_rot`` (1.0, for k_x = k_y = k_z) of the controller's J, ``fd_tau`` (0.03 s, filter of the
+    finite-difference heart velocity used by the feedback parts). K1 = 10, K2 = 40 make the error dynamics
+    critically damped at 20 rad/s; the paper's Fig. 4 uses unit gains.
+    """
+
+    supported_envs = HEART_ENVS
+    _common = {"K1": 10.0, "K2": 40.0, "k_p": 1.0, "k_rot": 1.0, "fd_tau": 0.03}
+
+    def __init__(self, observation_space, action_space, env_params=None, **params):
+        super().__init__(observation_space, action_space, env_params, **params)
+        p = self.env_params
+        missing = {"control_dt", "obs_layout", "action_mode", "acceleration_scale"} - set(p)
+        if missing:
+            raise ValueError(f"policy {self.name!r} needs the heart env's policy_params(); missing {sorted(missing)}")
+        if p["action_mode"] != "acceleration":
+            raise ValueError(f"policy {self.name!r} needs action_mode='acceleration', got {p['action_mode']!r}")
+        self.layout = {k: slice(*v) for k, v in p["obs_layout"].items()}
+        self.dt = float(p["control_dt"])
+        self.inv_scale = 1.0 / np.asarray(p["acceleration_scale"], dtype=float)
+        k = float(self.params["k_rot"])
+        self.controller = SynchronizingController(self.params["K1"], self.params["K2"], self.params["k_p"], (k, k, k))
+
+    def reset(self, seed=None) -> None:
+        super().reset(seed)
+        self.t = 0.0
+        self._prev_meas = None
+        self._fd_twist = np.zeros(6)
+        self._rates = [None, None]
+        self._prev_phase = [None, None]
+
+    # ---------------------------------------------------------------- reading
+    def _read(self, obs):
+        L = self.layout
+        q_h, p_h = obs[L["heart_quat"]].astype(float), obs[L["heart_pos"]].astype(float)
+        q_r, p_r = obs[L["tool_quat"]].astype(float), obs[L["tool_pos"]].astype(float)
+        t_r = obs[L["tool_twist"]].astype(float)
+        delta = float(obs[L["delta"]][0])
+        e = se3.quat_to_mat(obs[L["E_quat"]].astype(float))
+        return q_h, p_h, q_r, p_r, t_r, delta, e
+
+    def _phases(self, obs):
+        out = []
+        for i, key in enumerate(("ventilator_phase", "cardiac_phase")):
+            s, c = obs[self.layout[key]]
+            phi = (math.atan2(float(s), float(c)) / (2 * math.pi)) % 1.0
+            prev = self._prev_phase[i]
+            if prev is not None:
+                inc = (phi - prev) % 1.0
+                # a plausible slope (not a hold at the end of a late beat, not a wrap-around jump)
+                if 0.0 < inc < 0.5:
+                    self._rates[i] = inc / self.dt
+            self._prev_phase[i] = phi
+            out.append(phi)
+        return out
+
+    def _rate(self, i: int, default: float) -> float:
+        return self._rates[i] if self._rates[i] is not None else default
+
+    def _feedback_state(self, q_h, p_h):
+        """Measured pose, filtered finite-difference twist, zero acceleration."""
+        if self._prev_meas is not None:
+            q0, p0 = self._prev_meas
+            w = se3.rotvec_from_quat(se3.quat_mul(q_h, se3.quat_conj(q0))) / self.dt
+            tw = se3.twist_from_motion(p_h, (p_h - p0) / self.dt, w)
+            a = self.dt / (self.params["fd_tau"] + self.dt)
+            self._fd_twist = self._fd_twist + a * (tw - self._fd_twist)
+        self._prev_meas = (q_h, p_h)
+        return q_h, p_h, self._fd_twist.copy(), np.zeros(6)
+
+    # ------------------------------------------------------------------- act
+    def heart_state(self, obs, q_h, p_h):
+        """``(q, p, T_h^{0,0}, dT_h^{0,0}/dt)`` used by the controller."""
+        raise NotImplementedError
+
+    def act(self, observation):
+        obs = np.asarray(observation, dtype=float)
+        q_m, p_m, q_r, p_r, t_r, delta, e = self._read(obs)
+        q_h, p_h, t_h, t_h_dot = self.heart_state(obs, q_m, p_m)
+        h_h = se3.pose(se3.quat_to_mat(q_h), p_h)
+        h_r = se3.pose(se3.quat_to_mat(q_r), p_r)
+        acc, v, j = self.controller(h_h, t_h, t_h_dot, h_r, t_r, delta, e)
+        self._estimates["V"] = v
+        self._estimates["J"] = j
+        self.t += self.dt
+        return np.clip(acc * self.inv_scale, -1.0, 1.0).astype(np.float32)
+
+
+class HeartFeedbackPolicy(HeartSyncPolicy):
+    """Eq. 16 driven by the current measured heart pose and its filtered finite-difference velocity; no
+    prediction, no acceleration feed-forward."""
+
+    name = "heart_feedback"
+    defaults = MappingProxyType(dict(HeartSyncPolicy._common))
+
+    def heart_state(self, obs, q_h, p_h):
+        self._phases(obs)
+        return self._feedback_state(q_h, p_h)
+
+
+class HeartPerfectPolicy(HeartSyncPolicy):
+    """Eq. 16 fed the true heart pose, twist and acceleration (privileged observation): an upper bound."""
+
+    name = "heart_perfect"
+    defaults = MappingProxyType(dict(HeartSyncPolicy._common))
+
+    def __init__(self, observation_space, action_space, env_params=None, **params):
+        super().__init__(observation_space, action_space, env_params, **params)
+        if "true_heart_twist" not in self.layout:
+            raise ValueError("policy 'heart_perfect' needs the env made with privileged=True")
+
+    def heart_state(self, obs, q_h, p_h):
+        L = self.layout
+        return (obs[L["true_heart_quat"]].astype(float), obs[L["true_heart_pos"]].astype(float),
+                obs[L["true_heart_twist"]].astype(float), obs[L["true_heart_twist_dot"]].astype(float))
+
+
+class _PredictingPolicy(HeartSyncPolicy):
+    """Shared by the estimating policies: warm-up with feedback, periodic refits, predictions for logging."""
+
+    _estimating = {"n_basis": 20, "basis": "cubic_bspline", "forgetting": 0.1, "window_s": None, "warmup_s": 4.5,
+                   "refit_interval_s": 0.25, "lookahead_s": 0.0}
+
+    def reset(self, seed=None) -> None:
+        super().reset(seed)
+        self._fit = None
+        self._last_fit_t = -math.inf
+        for h in PREDICTION_HORIZONS_MS:
+            self._estimates[f"pred_pos_{h}ms"] = _NAN3
+
+    def _due(self) -> bool:
+        p = self.params
+        return self.t >= p["warmup_s"] and self.t - self._last_fit_t >= p["refit_interval_s"] - 1e-9
+
+    def heart_state(self, obs, q_h, p_h):
+        phi_d, phi_h = self._phases(obs)
+        self._add_sample(phi_d, phi_h, q_h, p_h)
+        if self._due():
+            self._refit()
+            self._last_fit_t = self.t
+        fb = self._feedback_state(q_h, p_h)
+        if self._fit is None:
+            return fb
+        rd = self._rate(0, 1.0 / self.env_params.get("respiration_period", 4.0))
+        rh = self._rate(1, 1.0 / self.env_params.get("heart_period", 1.1))
+        # one batched evaluation: the control lookahead, then the logged prediction horizons
+        s = np.array([self.params["lookahead_s"]] + [h * 1e-3 for h in PREDICTION_HORIZONS_MS])
+        q, p, tw, tw_dot = self._predict(phi_d + rd * s, phi_h + rh * s, rd, rh, fb)
+        for i, h in enumerate(PREDICTION_HORIZONS_MS):
+            self._estimates[f"pred_pos_{h}ms"] = p[i + 1]
+        return q[0], p[0], tw[0], tw_dot[0]
+
+
+class DuindamSastryPolicy(_PredictingPolicy):
+    """Duindam & Sastry: SE(3) quasi-periodic motion estimation (Eqs. 8-10) + the controller of Eq. 16.
+
+    Extra parameters: ``n_basis`` (20 per component), ``basis`` (``triangular``, or ``cubic_bspline``),
+    ``forgetting`` (0.1 1/s), ``window_s`` (None), ``warmup_s`` (4.5 s: one breath plus margin, feedback before),
+    ``refit_interval_s`` (0.25 s), ``n_iter`` (3 warm-started alternating least-squares iterations per refit; the
+    first fit runs 30 from cold), ``lookahead_s`` (0). The estimator is updated with every sample (recursive sums)
+    and solved every ``refit_interval_s``. Phase rates are the observed phase slopes. The policy's default basis
+    is ``cubic_bspline``, not the estimator's triangular default: triangular windows make the predicted
+    acceleration zero between knots, which removes the acceleration feed-forward of Eq. 16.
+    """
+
+    name = "duindam_sastry"
+    defaults = MappingProxyType({**HeartSyncPolicy._common, **_PredictingPolicy._estimating, "n_iter": 3})
+
+    def reset(self, seed=None) -> None:
+        super().reset(seed)
+        p = self.params
+        self.estimator = RecursiveMotionEstimator(p["n_basis"], p["basis"], p["window_s"], p["forgetting"],
+                                                  p["n_iter"])
+
+    def _add_sample(self, phi_d, phi_h, q, p):
+        self.estimator.update(self.t, phi_d, phi_h, q, p)
+
+    def _refit(self):
+        # the first fit from the sums is cold (30 iterations), later ones warm-started
+        if self._fit is None:
+            self._fit = self.estimator.solve(n_iter=30)
+        else:
+            self._fit = self.estimator.solve(warm_start=self._fit, n_iter=self.params["n_iter"])
+
+    def _predict(self, phi_d, phi_h, rd, rh, fb):
+        return self._fit.predict(np.mod(phi_d, 1.0), np.mod(phi_h, 1.0), rd, rh)
+
+
+class LinearSumPolicy(_PredictingPolicy):
+    """The linear-sum separation: ``p = p_d(phi_d) + p_h(phi_h)`` fitted by recursive least squares on the same
+    basis, rotation ignored in the separation (the orientation and angular velocity are fed back as measured).
+    Same parameters as ``duindam_sastry`` (``n_iter`` unused)."""
+
+    name = "heart_linear_sum"
+    defaults = MappingProxyType({**HeartSyncPolicy._common, **_PredictingPolicy._estimating})
+
+    def reset(self, seed=None) -> None:
+        super().reset(seed)
+        n = self.params["n_basis"]
+        self.basis = PeriodicBasis(n, self.params["basis"])
+        self._m = np.zeros((2 * n, 2 * n))
+        self._r = np.zeros((2 * n, 3))
+
+    def _add_sample(self, phi_d, phi_h, q, p):
+        lam = self.params["forgetting"]
+        if lam > 0:
+            decay = math.exp(-lam * self.dt)
+            self._m *= decay
+            self._r *= decay
+        n = self.basis.n
+        jd, vd = self.basis.sparse(phi_d)
+        jh, vh = self.basis.sparse(phi_h)
+        idx = np.concatenate([jd, jh + n])
+        val = np.concatenate([vd, vh])
+        self._m[np.ix_(idx, idx)] += np.outer(val, val)
+        self._r[idx] += val[:, None] * p
+
+    def _refit(self):
+        n = self.basis.n
+        m = self._m.copy()
+        beta = self.basis.dense([0.0])[0]
+        m[n:, n:] += 1e6 * np.outer(beta, beta)  # gauge p_h(0) = 0
+        m += 1e-9 * max(np.trace(m) / m.shape[0], 1e-300) * np.eye(2 * n)
+        self._fit = np.linalg.solve(m, self._r)
+
+    def _predict(self, phi_d, phi_h, rd, rh, fb):
+        q_fb, _, t_fb, _ = fb
+        n = self.basis.n
+        c, e = self._fit[:n], self._fit[n:]
+        vals = []
+        for order in range(3):
+            bd = self.basis.dense(np.mod(phi_d, 1.0), order)
+            bh = self.basis.dense(np.mod(phi_h, 1.0), order)
+            vals.append(bd @ c * rd**order + bh @ e * rh**order)
+        p, p1, p2 = vals
+        w = np.broadcast_to(t_fb[:3], p.shape)
+        tw = se3.twist_from_motion(p, p1, w)
+        tw_dot = np.concatenate([np.zeros_like(p), p2 - se3.cross(w, p1)], axis=-1)
+        return np.broadcast_to(q_fb, (p.shape[0], 4)), p, tw, tw_dot
