@@ -22,7 +22,8 @@ rotations; it differs from the normalised quaternion by second order in the rota
 here). This keeps Eq. 10 a sum of per-sample terms, again for the recursion.
 
 Gauge (Sec. III-A): ``R_d^0(0) = I`` (the fitted factors are re-expressed as ``(Q_d g^-1, g Q_h)`` with
-``g = Q_d(0)/|Q_d(0)|``) and ``p_h^d(0) = 0`` (a stiff penalty on ``sum_k B_k(0) e_k``). A tiny ridge keeps
+``g = Q_d(0)/|Q_d(0)|``) and ``p_h^d(0) = 0`` (a stiff penalty on ``sum_k B_k(0) e_k``, 1e4 times the mean
+diagonal of the data's normal matrix). A tiny ridge keeps
 basis functions whose phases were never visited at zero.
 
 Data weighting: a sliding window (seconds) and/or an exponential forgetting factor ``lambda`` (1/s): sample i
@@ -221,7 +222,15 @@ def _gauge_rotation(a: np.ndarray, b: np.ndarray, basis_d: PeriodicBasis) -> tup
 
 
 def _knot_rotations(a: np.ndarray) -> np.ndarray:
-    return se3.quat_to_mat(se3.quat_normalize(a))
+    """Rotation matrices of the normalised coefficients (identity for a basis function with no data)."""
+    norm = np.linalg.norm(a, axis=-1, keepdims=True)
+    safe = np.where(norm > 1e-12, a / np.where(norm > 1e-12, norm, 1.0), np.array([1.0, 0.0, 0.0, 0.0]))
+    return se3.quat_to_mat(safe)
+
+
+def _gauge_scale(ee: np.ndarray, rel: float) -> float:
+    """Weight of the ``p_h(0) = 0`` penalty, relative to the data (so that scaling all weights changes nothing)."""
+    return rel * max(float(np.trace(ee)) / ee.shape[0], 1e-300)
 
 
 def _ridge(m: np.ndarray, rel: float = 1e-9) -> np.ndarray:
@@ -239,7 +248,7 @@ def _translation_system(S, Y, basis_h, knots_r, gauge_weight):
     rr = np.einsum("mab,nac->mnbc", knots_r, knots_r)  # R_m^T R_n
     ee = np.tensordot(S, rr, axes=([0, 1], [0, 1])).transpose(0, 2, 1, 3).reshape(nh * 3, nh * 3)
     beta = basis_h.dense([0.0])[0]
-    ee = ee + gauge_weight * np.kron(np.outer(beta, beta), np.eye(3))
+    ee = ee + _gauge_scale(ee, gauge_weight) * np.kron(np.outer(beta, beta), np.eye(3))
     rhs_c = Y.sum(axis=1).reshape(-1)
     rhs_e = np.einsum("mab,mka->kb", knots_r, Y).reshape(-1)
     m = np.block([[cc, ce], [ce.T, ee]])
@@ -281,7 +290,7 @@ _NQ_BASIS = np.einsum("cij->jci", _left(np.eye(4)))
 
 
 def fit_batch(phi_d, phi_h, quats, positions, weights=None, n_basis: int = 20, basis: str = "triangular",
-              n_iter: int = 30, gauge_weight: float = 1e6) -> MotionFit:
+              n_iter: int = 30, gauge_weight: float = 1e4) -> MotionFit:
     """Fit Eqs. 9-10 to samples directly from their design matrices.
 
     Args: phases ``phi_d``, ``phi_h`` (n,), measured quaternions (n, 4) and positions (n, 3), weights (n,)
@@ -318,7 +327,8 @@ def fit_batch(phi_d, phi_h, quats, positions, weights=None, n_basis: int = 20, b
     design = np.hstack([design_c, design_e]) * np.repeat(sw, 3)[:, None]
     m = design.T @ design
     beta = bh_basis.dense([0.0])[0]
-    m[3 * n_basis:, 3 * n_basis:] += gauge_weight * np.kron(np.outer(beta, beta), np.eye(3))
+    ee = m[3 * n_basis:, 3 * n_basis:]
+    m[3 * n_basis:, 3 * n_basis:] += _gauge_scale(ee, gauge_weight) * np.kron(np.outer(beta, beta), np.eye(3))
     x = _solve_spd(_ridge(m), design.T @ (positions * sw[:, None]).reshape(-1))
     c, e = x[: 3 * n_basis].reshape(n_basis, 3), x[3 * n_basis:].reshape(n_basis, 3)
     return MotionFit(bd_basis, bh_basis, a, b, c, e)
@@ -336,7 +346,7 @@ class RecursiveMotionEstimator:
     """
 
     def __init__(self, n_basis: int = 20, basis: str = "triangular", window_s: float | None = None,
-                 forgetting: float = 0.0, n_iter: int = 30, gauge_weight: float = 1e6):
+                 forgetting: float = 0.0, n_iter: int = 30, gauge_weight: float = 1e4):
         self.basis_d, self.basis_h = PeriodicBasis(n_basis, basis), PeriodicBasis(n_basis, basis)
         self.n = n_basis
         self.window_s = None if window_s is None else float(window_s)

@@ -148,9 +148,9 @@ def log_so3(m: np.ndarray) -> np.ndarray:
 
 
 def rotation_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Angle (rad) of the rotation between two unit quaternions."""
-    d = np.abs(np.sum(quat_normalize(q1) * quat_normalize(q2), axis=-1))
-    return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
+    """Angle (rad) of the rotation between two unit quaternions (atan2 form: accurate for tiny angles too)."""
+    rel = quat_mul(quat_conj(quat_normalize(q1)), quat_normalize(q2))
+    return 2.0 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0]))
 
 
 def pose(r: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -108,31 +108,40 @@ def render_fps(env_id: str, width: int, height: int, n: int) -> float | None:
 
 
 def policy_act_us(env_id: str, n: int) -> dict[str, dict[str, float]]:
-    """Per-call cost of ``act()`` for every registered policy that supports ``env_id`` (observations from a
-    rollout of that policy, so estimators run their real code paths)."""
+    """Per-call cost of ``act()`` for every registered policy that supports ``env_id``, in steady state: the
+    policy first runs ``warmup`` steps in the env (estimators warm up and start refitting), then ``act()`` is
+    timed on the following observations, its own internal updates included (refits too)."""
     from baselines.registry import POLICIES, make_policy
 
+    warmup = 800
     out = {}
     for name, cls in sorted(POLICIES.items()):
         if not cls.supports(env_id) or "*" in cls.supported_envs:
             continue
         env = gym.make(env_id)
-        pol = make_policy(name, env_id, env.observation_space, env.action_space, env.unwrapped.policy_params())
+        try:
+            pol = make_policy(name, env_id, env.observation_space, env.action_space, env.unwrapped.policy_params())
+        except ValueError:  # e.g. a comparator that needs the privileged observation
+            env.close()
+            env = gym.make(env_id, privileged=True)
+            pol = make_policy(name, env_id, env.observation_space, env.action_space, env.unwrapped.policy_params())
         obs, _ = env.reset(seed=0)
         pol.reset(seed=0)
-        observations = []
-        for _ in range(min(n, 500)):
-            observations.append(obs)
-            obs, _, term, trunc, _ = env.step(pol.act(obs))
+        times = []
+        per_repeat = max(1, n // 3)
+        for i in range(warmup + 3 * per_repeat):
+            if i >= warmup and (i - warmup) % per_repeat == 0:
+                elapsed = 0.0
+            t0 = time.perf_counter()
+            action = pol.act(obs)
+            if i >= warmup:
+                elapsed += time.perf_counter() - t0
+                if (i - warmup) % per_repeat == per_repeat - 1:
+                    times.append(elapsed / per_repeat * 1e6)
+            obs, _, term, trunc, _ = env.step(action)
             if term or trunc:
                 obs, _ = env.reset()
-        pol.reset(seed=0)
-        times = []
-        for rep in range(3):
-            t0 = time.perf_counter()
-            for i in range(n):
-                pol.act(observations[i % len(observations)])
-            times.append((time.perf_counter() - t0) / n * 1e6)
+                pol.reset(seed=i)
         out[name] = _stats(times)
         env.close()
     return out
@@ -180,7 +189,7 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
             r["render_fps"] = {f"{w}x{h}": _repeat(lambda w=w, h=h: render_fps(env_id, w, h, 20 if quick else 200),
                                                    repeats) for w, h in ((84, 84), (640, 480))}
             log(f"{env_id}: render {r['render_fps']}")
-        r["policy_act_us"] = policy_act_us(env_id, 200 if quick else 5000)
+        r["policy_act_us"] = policy_act_us(env_id, 60 if quick else 3000)
         log(f"{env_id}: act() {r['policy_act_us']}")
         results["envs"][env_id] = r
     return results

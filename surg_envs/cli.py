@@ -133,7 +133,7 @@ def cmd_reproduce(args) -> int:
     if args.episodes < 1:
         raise CLIError(f"--episodes must be a positive integer, got {args.episodes}")
     mod = importlib.import_module(REPRODUCTIONS[args.name])
-    result = mod.run(episodes=args.episodes, seed=args.seed, robustness=args.robustness, progress=not args.quiet)
+    result = mod.run_cli(episodes=args.episodes, seed=args.seed, robustness=args.robustness, progress=not args.quiet)
     paths = mod.write(result, args.out)
     print(mod.markdown_table(result))
     for kind, path in paths.items():
@@ -218,8 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser("reproduce", help="reproduce a paper figure (e.g. krupa-fig3): figure, table, JSON")
-    p.add_argument("name", help="which reproduction, e.g. krupa-fig3")
+    p = sub.add_parser("reproduce", help="reproduce a paper figure: figure, table, JSON")
+    p.add_argument("name", help="krupa-fig3, duindam-fig3 or duindam-fig4")
     p.add_argument("--out", default="results", help="output directory (default: results/)")
     p.add_argument("--episodes", type=int, default=3, help="episodes (noise seeds) per cell")
     p.add_argument("--seed", type=int, default=0)

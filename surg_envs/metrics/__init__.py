@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from surg_envs.metrics.base import EpisodeRecorder
+from surg_envs.metrics.heart import HeartRecorder
 from surg_envs.metrics.trocar import TrocarRecorder
 
-_RECORDERS: dict[str, type[EpisodeRecorder]] = {"SurgEnvs/TrocarTeleop": TrocarRecorder}
+_RECORDERS: dict[str, type[EpisodeRecorder]] = {"SurgEnvs/TrocarTeleop": TrocarRecorder,
+                                                "SurgEnvs/BeatingHeart": HeartRecorder}
 
 
 def recorder_for(env_id: str) -> type[EpisodeRecorder]:

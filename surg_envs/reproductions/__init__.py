@@ -1,3 +1,11 @@
-"""Reproductions of published figures: each sets up the paper's conditions and reports what the simulation does."""
+"""Reproductions of published figures: each sets up the paper's conditions and reports what the simulation does.
 
-REPRODUCTIONS = {"krupa-fig3": "surg_envs.reproductions.krupa_fig3"}
+Each module has ``run_cli(episodes, seed, robustness, progress)``, ``write(result, out_dir)`` (figure, markdown
+table, JSON) and ``markdown_table(result)``.
+"""
+
+REPRODUCTIONS = {
+    "krupa-fig3": "surg_envs.reproductions.krupa_fig3",
+    "duindam-fig3": "surg_envs.reproductions.duindam_fig3",
+    "duindam-fig4": "surg_envs.reproductions.duindam_fig4",
+}

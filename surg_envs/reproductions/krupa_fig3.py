@@ -179,3 +179,7 @@ def final_depth_errors(tr: Mapping) -> float:
 
 def max_force(tr: Mapping) -> float:
     return float(np.hypot(tr["f_xy"][:, 0], tr["f_xy"][:, 1]).max())
+
+
+def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:
+    return run(episodes=episodes, seed=seed, robustness=robustness, progress=progress)
