@@ -65,8 +65,29 @@ def cmd_list(args) -> int:
 
 
 def policy_factory(name: str, env_id: str, policy_kwargs: dict):
-    """A callable ``env -> policy`` for a policy name; checks the name and env support up front."""
+    """A callable ``env -> policy`` for a policy name (or ``sb3:DIR`` for a trained agent); checks the name
+    and env support up front."""
     from baselines.registry import policy_class
+
+    if name.startswith("sb3:"):
+        run_dir = name[4:]
+        try:
+            from agents.sb3_policy import SB3Policy
+            from agents.train import read_run
+
+            read_run(run_dir)
+        except ImportError as e:
+            raise CLIError(f"--policy sb3:... needs the rl extra (stable-baselines3): {e}") from None
+        except ValueError as e:
+            raise CLIError(str(e)) from None
+
+        def make_sb3(env):
+            try:
+                return SB3Policy(env.observation_space, env.action_space, run_dir=run_dir, env_id=env_id)
+            except ValueError as e:
+                raise CLIError(str(e)) from None
+
+        return make_sb3
 
     try:
         cls = policy_class(name)
@@ -111,6 +132,8 @@ def cmd_evaluate(args) -> int:
     try:
         result = evaluate(env_id, factory, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
                           policy_name=policy, progress=not args.quiet)
+    except CLIError:
+        raise
     except (TypeError, ValueError) as e:
         raise CLIError(str(e)) from None
     print(format_table(result))
@@ -155,6 +178,59 @@ def cmd_bench(args) -> int:
     for path in (args.json, args.md):
         if path:
             print(f"wrote {path}")
+    return 0
+
+
+def cmd_train(args) -> int:
+    try:
+        from agents.train import train
+        from agents.zoo_config import ALGOS
+    except ImportError as e:
+        raise CLIError(f"training needs the rl extra: pip install 'surg-envs[rl]' ({e})") from None
+    if args.algo not in ALGOS:
+        raise CLIError(f"unknown algorithm {args.algo!r}; available: {', '.join(ALGOS)}")
+    if args.env not in env_ids():
+        raise CLIError(f"unknown env {args.env!r}; registered: {', '.join(env_ids())}")
+    for name in ("timesteps", "n_envs"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise CLIError(f"--{name.replace('_', '-')} must be a positive integer, got {v}")
+    try:
+        info = train(args.env, args.algo, config=args.config, seed=args.seed, timesteps=args.timesteps,
+                     n_envs=args.n_envs, out=args.out, resume=args.resume, overwrite=args.overwrite,
+                     env_kwargs=parse_json_arg("--env-kwargs", args.env_kwargs), progress=not args.quiet)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    print(f"trained {info['algo']} on {info['env_id']} for {info['timesteps_done']:,} steps in "
+          f"{info['wall_time_s']:.1f} s ({info['steps_per_s']:,.0f} steps/s): {info['run_dir']}")
+    print(f"evaluate it with: surg-envs evaluate --env {info['env_id']} --policy sb3:{info['run_dir']}")
+    return 0
+
+
+def cmd_benchmark(args) -> int:
+    try:
+        from agents.benchmark import run_benchmark
+        from agents.zoo_config import ALGOS
+    except ImportError as e:
+        raise CLIError(f"benchmarking needs the rl extra: pip install 'surg-envs[rl]' ({e})") from None
+    envs = args.envs or env_ids()
+    unknown = [e for e in envs if e not in env_ids()]
+    if unknown:
+        raise CLIError(f"unknown env(s) {unknown}; registered: {', '.join(env_ids())}")
+    algos = args.algos or list(ALGOS)
+    bad = [a for a in algos if a not in ALGOS]
+    if bad:
+        raise CLIError(f"unknown algorithm(s) {bad}; available: {', '.join(ALGOS)}")
+    if args.seeds < 1 or args.episodes < 1:
+        raise CLIError("--seeds and --episodes must be positive integers")
+    try:
+        paths = run_benchmark(envs, algos, seeds=args.seeds, budget=args.budget, out_dir=args.out,
+                              episodes=args.episodes, progress=not args.quiet, timesteps=args.timesteps)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    print(open(paths["table"]).read())
+    for kind, path in paths.items():
+        print(f"wrote {kind}: {path}")
     return 0
 
 
@@ -218,8 +294,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
     p.set_defaults(func=cmd_evaluate)
 
+    p = sub.add_parser("train", help="train a Stable-Baselines3 agent (needs the rl extra)")
+    p.add_argument("--env", required=True)
+    p.add_argument("--algo", required=True, help="ppo, sac or td3")
+    p.add_argument("--config", default=None, help="zoo-format YAML (default: configs/agents/<algo>.yml)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--timesteps", type=int, default=None, help="env steps (default: the config's n_timesteps)")
+    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the config's n_envs)")
+    p.add_argument("--out", default=None, help="run directory (default: runs/<env>_<algo>_s<seed>)")
+    p.add_argument("--resume", default=None, metavar="DIR", help="continue an interrupted run")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
+    p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("benchmark", help="reference controllers vs trained agents over seeds: table, JSON, curves")
+    p.add_argument("--envs", nargs="*", default=None)
+    p.add_argument("--algos", nargs="*", default=None, help="ppo sac td3 (default: all)")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--budget", choices=("small", "full"), default="small")
+    p.add_argument("--timesteps", type=int, default=None, help="override the budget (env steps per run)")
+    p.add_argument("--episodes", type=int, default=5, help="evaluation episodes per policy")
+    p.add_argument("--out", default="benchmark", help="output directory")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_benchmark)
+
     p = sub.add_parser("reproduce", help="reproduce a paper figure: figure, table, JSON")
-    p.add_argument("name", help="krupa-fig3, duindam-fig3 or duindam-fig4")
+    p.add_argument("name", help="krupa-fig3, duindam-fig3, duindam-fig4 or heart-comparison")
     p.add_argument("--out", default="results", help="output directory (default: results/)")
     p.add_argument("--episodes", type=int, default=3, help="episodes (noise seeds) per cell")
     p.add_argument("--seed", type=int, default=0)

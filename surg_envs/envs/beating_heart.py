@@ -26,7 +26,7 @@ DEG = math.pi / 180.0
 LEAD_IN_S = 3.0  # ECG before t = 0, so that the monitor has seen beats when the episode starts
 ACTION_MODES = ("acceleration", "twist")
 REFERENCE_SCHEDULES = ("constant", "fig4")
-DEFAULT_REWARD_WEIGHTS = {"position": -1.0, "orientation": -1.0}
+DEFAULT_REWARD_WEIGHTS = {"position": -1.0, "orientation": -1.0, "termination": -1.0}
 # J of Eq. 12: k_p in 1/m^2 so that J_tran = 0.5 (error / 1 mm)^2; k_x = k_y = k_z in 1/rad^2 so that a 1 deg
 # rotation error costs 0.5 as well (J_rot = k (3 - trace(E^T R)) ~ k theta^2)
 K_P = 1e6
@@ -97,7 +97,10 @@ class BeatingHeartEnv(MujocoTaskEnv):
     ## Rewards
     ``reward = -J`` of Eq. 12 as named terms ``position`` (``J_tran = 1/2 k_p |p - Delta r_z|^2``, ``k_p`` = 1e6
     1/m^2, i.e. 0.5 per mm^2) and ``orientation`` (``J_rot = sum_i k (1 - e_i . r_i)``, ``k = 0.5/deg^2`` per axis,
-    about 0.5 per deg^2), each with weight -1 (``reward_weights``); computed from the true heart pose.
+    about 0.5 per deg^2), each with weight -1 (``reward_weights``); computed from the true heart pose. A third
+    term, ``termination`` (weight -1), is zero except on a terminating step, where it is the J of an error of
+    ``runaway_distance`` times the control steps left to the horizon: ending early costs as much as staying at
+    the runaway distance, so that a crash never pays (with -J alone it would).
     ``info`` reports ``position_error_mm``, ``orientation_error_deg``, ``J``, ``reward_terms``, ``reward_weights``,
     ``phase_source``, ``reference_changed`` and the true phases.
 
@@ -403,14 +406,18 @@ class BeatingHeartEnv(MujocoTaskEnv):
             self._e_quat = se3.mat_to_quat(self._e)
         obs = self._observation()
         info = self._info(t)
-        terms = {"position": info["J_tran"], "orientation": info["J_rot"]}
-        reward = self.rewards.combine(terms)
         reason = ""
         if d.ncon > 0:
             reason = "collision"
         elif info["position_error_mm"] * 1e-3 > self.runaway_distance:
             reason = "runaway"
         terminated = bool(reason)
+        # ending the episode early is charged as if the tool stayed at the runaway distance until the horizon, so
+        # that crashing is never cheaper than tracking badly (a plain -J would reward early termination)
+        remaining = max(0.0, round((self.horizon_s - t) / self.control_dt)) if terminated else 0.0
+        terms = {"position": info["J_tran"], "orientation": info["J_rot"],
+                 "termination": remaining * 0.5 * K_P * self.runaway_distance**2}
+        reward = self.rewards.combine(terms)
         truncated = False
         if not terminated:
             if self.recording is not None and t >= self.recording.duration - 1e-9:

@@ -8,4 +8,5 @@ REPRODUCTIONS = {
     "krupa-fig3": "surg_envs.reproductions.krupa_fig3",
     "duindam-fig3": "surg_envs.reproductions.duindam_fig3",
     "duindam-fig4": "surg_envs.reproductions.duindam_fig4",
+    "heart-comparison": "surg_envs.reproductions.heart_comparison",
 }

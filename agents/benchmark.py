@@ -1,0 +1,170 @@
+"""``surg-envs benchmark``: every reference controller and every configured agent, over seeds, on the same
+metrics. Writes ``results.json``, ``results.md`` and one learning-curve plot per env (reference controllers as
+horizontal lines)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from datetime import datetime, timezone
+
+import numpy as np
+
+from agents.train import learning_curve, train
+from agents.zoo_config import ConfigError, load_budget, load_hyperparameters
+from surg_envs.evaluation import _jsonable, evaluate, machine_info, package_versions
+
+KEY_METRICS = {
+    "SurgEnvs/TrocarTeleop": ("episode_return", "max_lateral_force_N", "rms_lateral_force_N", "success",
+                              "command_tracking_rms.omega_x", "command_tracking_rms.omega_y"),
+    "SurgEnvs/BeatingHeart": ("episode_return", "rms_position_error_mm", "max_position_error_mm",
+                              "rms_orientation_error_deg", "episode_length"),
+}
+EVAL_SEED = 10_000  # evaluation episodes use seeds disjoint from training
+
+
+def key_metrics(env_id: str) -> tuple[str, ...]:
+    return KEY_METRICS.get(env_id.rsplit("-v", 1)[0], ("episode_return", "episode_length"))
+
+
+def _reference_policies(env_id: str):
+    from baselines.registry import POLICIES
+
+    return [name for name, cls in sorted(POLICIES.items()) if cls.supports(env_id)]
+
+
+def _evaluate_policy(env_id, name, episodes, progress):
+    from baselines.registry import make_policy
+
+    env_kwargs = {"privileged": True} if name == "heart_perfect" else {}
+
+    def factory(env):
+        return make_policy(name, env_id, env.observation_space, env.action_space, env.unwrapped.policy_params())
+
+    return evaluate(env_id, factory, episodes=episodes, seed=EVAL_SEED, env_kwargs=env_kwargs, policy_name=name,
+                    progress=progress, keep_traces=0)
+
+
+def _evaluate_run(env_id, run_dir, episodes, progress):
+    from agents.sb3_policy import SB3Policy
+
+    def factory(env):
+        return SB3Policy(env.observation_space, env.action_space, run_dir=run_dir, env_id=env_id)
+
+    return evaluate(env_id, factory, episodes=episodes, seed=EVAL_SEED, policy_name=f"sb3:{run_dir}",
+                    progress=progress, keep_traces=0)
+
+
+def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir: str = "benchmark",
+                  episodes: int = 5, progress: bool = True, timesteps: int | None = None) -> dict[str, str]:
+    log = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
+    os.makedirs(out_dir, exist_ok=True)
+    results = {"created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "budget": budget,
+               "seeds": seeds, "episodes": episodes, "versions": package_versions(), "machine": machine_info(),
+               "envs": {}}
+    for env_id in envs:
+        entry = {"reference": {}, "agents": {}}
+        for name in _reference_policies(env_id):
+            log(f"[benchmark] {env_id}: evaluating reference policy {name}")
+            t0 = time.perf_counter()
+            res = _evaluate_policy(env_id, name, episodes, False)
+            entry["reference"][name] = {"aggregate": res["aggregate"], "wall_time_s": time.perf_counter() - t0}
+        for algo in algos:
+            try:
+                hp, _ = load_hyperparameters(algo, env_id)
+            except ConfigError as e:
+                log(f"[benchmark] {env_id}: skipping {algo}: {e}")
+                continue
+            steps = int(timesteps or load_budget(budget, env_id, algo, hp))
+            runs = []
+            for seed in range(seeds):
+                run_dir = os.path.join(out_dir, "runs", f"{env_id.split('/')[-1]}_{algo}_s{seed}")
+                log(f"[benchmark] {env_id}: training {algo} seed {seed} for {steps:,} steps -> {run_dir}")
+                info = train(env_id, algo, seed=seed, timesteps=steps, out=run_dir, overwrite=True, progress=progress,
+                             tensorboard=True)
+                res = _evaluate_run(env_id, run_dir, episodes, False)
+                curve = learning_curve(run_dir)
+                runs.append({"seed": seed, "run_dir": run_dir, "timesteps": info["timesteps_done"],
+                             "train_wall_time_s": info["wall_time_s"], "steps_per_s": info["steps_per_s"],
+                             "aggregate": res["aggregate"],
+                             "curve": {"steps": curve[0].tolist(), "episode_return": curve[1].tolist()}})
+            entry["agents"][algo] = {"timesteps": steps, "runs": runs, "aggregate": _across_seeds(runs, env_id)}
+        results["envs"][env_id] = entry
+        _plot_curves(env_id, entry, os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png"))
+    paths = {"json": os.path.join(out_dir, "results.json"), "table": os.path.join(out_dir, "results.md")}
+    with open(paths["json"], "w") as fh:
+        json.dump(_jsonable(results), fh, indent=2)
+    with open(paths["table"], "w") as fh:
+        fh.write(markdown(results) + "\n")
+    for env_id in envs:
+        paths[f"curve {env_id}"] = os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png")
+    return paths
+
+
+def _across_seeds(runs, env_id) -> dict:
+    """Mean and spread over seeds of each seed's mean metric."""
+    out = {}
+    for key in key_metrics(env_id):
+        vals = [r["aggregate"][key]["mean"] for r in runs if key in r["aggregate"] and "mean" in r["aggregate"][key]]
+        if vals:
+            out[key] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "min": float(np.min(vals)),
+                        "max": float(np.max(vals)), "n": len(vals)}
+    return out
+
+
+def _fmt(a) -> str:
+    if not a or "mean" not in a:
+        return "-"
+    return f"{a['mean']:.4g} ± {a['std']:.2g}" if a.get("n", 1) > 1 else f"{a['mean']:.4g}"
+
+
+def markdown(results) -> str:
+    v, m = results["versions"], results["machine"]
+    lines = [f"Benchmark {results['created']}, budget `{results['budget']}`, {results['seeds']} seed(s), "
+             f"{results['episodes']} evaluation episodes per policy (seeds {EVAL_SEED}+). Machine: {m['platform']}, "
+             f"{m['cpu_count']} CPUs, no GPU. Versions: python {v.get('python')}, surg-envs {v.get('surg-envs')}, "
+             f"mujoco {v.get('mujoco')}, gymnasium {v.get('gymnasium')}, stable-baselines3 "
+             f"{v.get('stable-baselines3')}, torch {v.get('torch')}.", ""]
+    for env_id, entry in results["envs"].items():
+        keys = key_metrics(env_id)
+        lines += [f"### {env_id}", "", "| policy | steps | train wall time (s) | " + " | ".join(keys) + " |",
+                  "|" + "---|" * (3 + len(keys))]
+        for name, r in entry["reference"].items():
+            lines.append(f"| {name} (reference) | - | - | " + " | ".join(_fmt(r["aggregate"].get(k)) for k in keys)
+                         + " |")
+        for algo, a in entry["agents"].items():
+            wall = [r["train_wall_time_s"] for r in a["runs"]]
+            lines.append(f"| {algo} ({len(a['runs'])} seeds) | {a['timesteps']:,} | {np.mean(wall):.0f} | "
+                         + " | ".join(_fmt(a["aggregate"].get(k)) for k in keys) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _plot_curves(env_id, entry, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 5))
+    for i, (algo, a) in enumerate(entry["agents"].items()):
+        for j, r in enumerate(a["runs"]):
+            steps, ret = np.asarray(r["curve"]["steps"]), np.asarray(r["curve"]["episode_return"])
+            if ret.size:
+                k = max(1, min(10, ret.size // 5))
+                smooth = np.convolve(ret, np.ones(k) / k, mode="valid")
+                ax.plot(steps[k - 1:], smooth, color=f"C{i}", alpha=0.8, label=algo if j == 0 else None)
+    for j, (name, r) in enumerate(entry["reference"].items()):
+        agg = r["aggregate"].get("episode_return")
+        if agg:
+            ax.axhline(agg["mean"], color=f"C{j + 3}", ls="--", lw=1, label=f"{name} (reference)")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("episode return (training episodes; references: evaluation mean)")
+    ax.set_yscale("symlog")
+    ax.set_title(f"{env_id}: learning curves")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,50 @@
+"""A trained SB3 agent as a policy of the common interface (``surg-envs evaluate --policy sb3:DIR``)."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import numpy as np
+
+from agents.train import RunError, read_run
+from agents.zoo_config import algo_class
+from baselines.policy import Policy
+
+
+class SB3Policy(Policy):
+    """Loads ``final_model.zip`` (and ``vecnormalize.pkl`` if present) from a run directory; acts
+    deterministically on observations normalised with the training statistics.
+
+    Raises ``ValueError`` if the run was trained on another env than the one evaluated, or its observation or
+    action space differs.
+    """
+
+    name = "sb3"
+
+    def __init__(self, observation_space, action_space, env_params=None, *, run_dir: str, env_id: str):
+        super().__init__(observation_space, action_space, env_params)
+        run = read_run(run_dir)
+        if run["env_id"] != env_id:
+            raise RunError(f"{run_dir} was trained on {run['env_id']} ({run['algo']}), not on {env_id}")
+        model_path = Path(run_dir) / "final_model.zip"
+        if not model_path.is_file():
+            raise RunError(f"{run_dir} has no final_model.zip (training not finished? resume it first)")
+        self.run = run
+        self.params = {"run_dir": str(run_dir), "algo": run["algo"], "timesteps": run["timesteps_done"]}
+        self.model = algo_class(run["algo"]).load(str(model_path), device="cpu")
+        if self.model.observation_space.shape != observation_space.shape:
+            raise RunError(f"{run_dir}: the model expects observations of shape {self.model.observation_space.shape}, "
+                           f"the env gives {observation_space.shape} (different env kwargs?)")
+        vn = Path(run_dir) / "vecnormalize.pkl"
+        self.normalizer = None
+        if vn.is_file():
+            with open(vn, "rb") as fh:
+                self.normalizer = pickle.load(fh)
+
+    def act(self, observation):
+        obs = np.asarray(observation, dtype=np.float32)[None]
+        if self.normalizer is not None:
+            obs = self.normalizer.normalize_obs(obs)
+        action, _ = self.model.predict(obs, deterministic=True)
+        return np.asarray(action[0], dtype=np.float32)

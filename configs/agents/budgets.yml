@@ -1,0 +1,7 @@
+# Training budgets (env steps) for `surg-envs benchmark --budget small|full`.
+# small: sized for a 2-core CPU without GPU, about 10 minutes per env-algo-seed run or less
+#        (PPO ~1,000-1,300 env steps/s here, SAC and TD3 ~60-70 with one gradient step per env step);
+# full: the n_timesteps of configs/agents/<algo>.yml.
+small:
+  SurgEnvs/TrocarTeleop-v0: {ppo: 400000, sac: 30000, td3: 30000}
+  SurgEnvs/BeatingHeart-v0: {ppo: 300000, sac: 25000, td3: 25000}

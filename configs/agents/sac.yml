@@ -1,0 +1,28 @@
+# SAC hyperparameters per env, rl-baselines3-zoo format (see ppo.yml).
+SurgEnvs/TrocarTeleop-v0:
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  normalize: true
+  learning_starts: 1000
+  buffer_size: 300000
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.005
+  learning_rate: !!float 3e-4
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+SurgEnvs/BeatingHeart-v0:
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  normalize: true
+  learning_starts: 1000
+  buffer_size: 300000
+  batch_size: 256
+  gamma: 0.98
+  tau: 0.005
+  learning_rate: !!float 3e-4
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[128, 128])"
