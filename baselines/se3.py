@@ -14,6 +14,8 @@ Functions accept leading batch dimensions where that is natural.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -66,12 +68,16 @@ def quat_conj(q: np.ndarray) -> np.ndarray:
 
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        return q / math.sqrt(float(q @ q))
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def quat_canonical(q: np.ndarray) -> np.ndarray:
     """The sign of ``q`` with ``w >= 0`` (q and -q are the same rotation)."""
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        return -q if q[0] < 0 else q
     return np.where(q[..., :1] < 0, -q, q)
 
 
@@ -122,6 +128,11 @@ def mat_to_quat(r: np.ndarray) -> np.ndarray:
 def quat_from_rotvec(r: np.ndarray) -> np.ndarray:
     """Exponential coordinates (axis * angle, rad) to unit quaternion."""
     r = np.asarray(r, dtype=float)
+    if r.ndim == 1:
+        x, y, z = r.tolist()
+        theta = math.sqrt(x * x + y * y + z * z)
+        k = math.sin(0.5 * theta) / theta if theta > 1e-12 else 0.5 - theta**2 / 48.0
+        return np.array([math.cos(0.5 * theta), k * x, k * y, k * z])
     theta = np.linalg.norm(r, axis=-1, keepdims=True)
     half = 0.5 * theta
     # sin(theta/2)/theta, with its limit 1/2 at 0

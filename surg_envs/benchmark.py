@@ -147,6 +147,34 @@ def policy_act_us(env_id: str, n: int) -> dict[str, dict[str, float]]:
     return out
 
 
+def estimator_costs(quick: bool = False) -> dict:
+    """Duindam & Sastry estimator: batch fit of a 6 s window at 500 Hz sensing (real time means under 6 s),
+    recursive update per sample and solve from the sums, for both bases."""
+    from baselines.heart_motion_estimation import RecursiveMotionEstimator, fit_batch
+    from surg_envs.physiology.heart_motion import HeartMotionModel
+
+    window, fs = (2.0, 100.0) if quick else (6.0, 500.0)
+    t = np.arange(0.0, window, 1.0 / fs)
+    phi_d, phi_h = (t / 4.0) % 1.0, (t / 1.1) % 1.0
+    q, p = HeartMotionModel().pose(phi_d, phi_h)
+    out = {"window_s": window, "sensing_hz": fs}
+    for basis in ("triangular", "cubic_bspline"):
+        t0 = time.perf_counter()
+        fit_batch(phi_d, phi_h, q, p, basis=basis)
+        batch = time.perf_counter() - t0
+        rec = RecursiveMotionEstimator(basis=basis, forgetting=0.1)
+        t0 = time.perf_counter()
+        for i in range(t.size):
+            rec.update(t[i], phi_d[i], phi_h[i], q[i], p[i])
+        upd = (time.perf_counter() - t0) / t.size
+        t0 = time.perf_counter()
+        rec.solve()
+        solve = time.perf_counter() - t0
+        out[basis] = {"batch_fit_s": batch, "batch_fit_fraction_of_real_time": batch / window,
+                      "recursive_update_us": upd * 1e6, "solve_from_sums_ms": solve * 1e3}
+    return out
+
+
 def run(quick: bool = False, envs: list[str] | None = None, progress: bool = True) -> dict:
     n = 300 if quick else 20000
     repeats = 1 if quick else 3
@@ -192,6 +220,8 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
         r["policy_act_us"] = policy_act_us(env_id, 60 if quick else 3000)
         log(f"{env_id}: act() {r['policy_act_us']}")
         results["envs"][env_id] = r
+    results["heart_estimator"] = estimator_costs(quick)
+    log(f"heart estimator: {results['heart_estimator']}")
     return results
 
 
@@ -221,7 +251,7 @@ def markdown(results: dict) -> str:
                      f"{r['overhead_factor']:.2f} | {ratio} |")
     lines += ["", f"Targets: >= {t['steps_per_s']:,.0f} steps/s, >= {t['sim_s_per_wall_s']:.0f} simulated s per wall "
               f"s, overhead factor <= {t['overhead_factor']}, 84x84 rendering >= {t['fps_84']:.0f} frames/s, "
-              f"act() <= {t['act_us']:.0f} us (trocar).", ""]
+              f"act() <= {t['act_us']:.0f} us (trocar), <= 1000 us (heart).", ""]
     lines += ["| env | vectorised | 1 worker | 2 workers | 4 workers |", "|---|---|---|---|---|"]
     for env_id, r in results["envs"].items():
         for kind, vals in r["vector_steps_per_s"].items():
@@ -235,6 +265,16 @@ def markdown(results: dict) -> str:
     for env_id, r in results["envs"].items():
         for name, st in r["policy_act_us"].items():
             lines.append(f"| {env_id} | {name} | {st['min']:.1f} / {st['median']:.1f} / {st['max']:.1f} |")
+    est = results.get("heart_estimator")
+    if est:
+        lines += ["", f"Duindam & Sastry estimator, {est['window_s']:g} s window at {est['sensing_hz']:g} Hz sensing "
+                  "(targets: batch fit faster than real time, recursive update <= 0.2 ms per sample):", "",
+                  "| basis | batch fit (s) | fraction of real time | recursive update (us/sample) | "
+                  "solve from sums (ms) |", "|---|---|---|---|---|"]
+        for basis in ("triangular", "cubic_bspline"):
+            e = est[basis]
+            lines.append(f"| {basis} | {e['batch_fit_s']:.3f} | {e['batch_fit_fraction_of_real_time']:.3f} | "
+                         f"{e['recursive_update_us']:.0f} | {e['solve_from_sums_ms']:.1f} |")
     return "\n".join(lines)
 
 

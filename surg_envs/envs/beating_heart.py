@@ -243,6 +243,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self._obs_bound = self._observation_bound(n_obs)
         self.observation_space = spaces.Box(-self._obs_bound, self._obs_bound, dtype=np.float32)
         self._n_clipped = 0
+        self._phase_cache = None
         self._obs = np.zeros(n_obs, dtype=np.float32)
 
     # ------------------------------------------------------------------ setup
@@ -307,6 +308,13 @@ class BeatingHeartEnv(MujocoTaskEnv):
     def true_phases(self, t: float) -> tuple[float, float]:
         return float(self.breaths.phase(t)), float(self.beats.phase(t))
 
+    def _phases_now(self, t: float) -> tuple[float, float, float, float]:
+        """``(true phi_d, true phi_h, observed phi_d, observed phi_h)`` at ``t``, computed once per step."""
+        cache = self._phase_cache
+        if cache is None or cache[0] != t:
+            cache = self._phase_cache = (t, *self.true_phases(t), *self.observed_phases(t))
+        return cache[1:]
+
     def heart_pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """True ``(quat, pos)`` of the area of interest at time ``t``."""
         if self.recording is not None:
@@ -356,6 +364,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
             raise ValueError(f"reset options are not supported by this env, got {sorted(options)}")
         rng = self.np_random
         self._make_signals()
+        self._phase_cache = None
         mujoco.mj_resetData(self.model, self.data)
         q_h, p_h = self._heart_now = self.heart_pose(0.0)
         delta, e = self.reference(0.0)
@@ -474,7 +483,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
         if self.pose_noise_rot > 0:
             q_m = se3.quat_mul(se3.quat_from_rotvec(rng.normal(0.0, self.pose_noise_rot, 3)), q_m)
         q_r, p_r = self.tool_pose()
-        phi_d, phi_h = self.observed_phases(t)
+        phi_d, phi_h = self._phases_now(t)[2:]
         ecg = self.ecg[min(int(np.searchsorted(self.ecg_t, t, side="right")) - 1, self.ecg.size - 1)]
         parts = [p_m, se3.quat_canonical(q_m), p_r, se3.quat_canonical(q_r), self.tool_twist(), [self._delta],
                  self._e_quat, [math.sin(2 * math.pi * phi_d), math.cos(2 * math.pi * phi_d)],
@@ -493,8 +502,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
         j_tran, j_rot = error_function(h_rel, self._delta, self._e, K_P, self._k_rot)
         err = h_rel[:3, 3] - self._delta * h_rel[:3, 2]
         cos_angle = (np.trace(self._e.T @ h_rel[:3, :3]) - 1.0) / 2.0
-        phi_d, phi_h = self.true_phases(t)
-        obs_d, obs_h = self.observed_phases(t)
+        phi_d, phi_h, obs_d, obs_h = self._phases_now(t)
         return {
             "position_error_mm": float(np.linalg.norm(err) * 1e3),
             "orientation_error_deg": float(math.degrees(math.acos(min(1.0, max(-1.0, cos_angle))))),

@@ -47,48 +47,52 @@ def synthesize_ecg(beats: CycleSchedule, t0: float, t1: float, fs: float = DEFAU
     return t, ecg
 
 
+def running_extreme(x: np.ndarray, w: int, op=np.maximum) -> np.ndarray:
+    """Causal running maximum (or minimum with ``op=np.minimum``) over the trailing window ``[i - w + 1, i]``,
+    in O(n) with block prefix/suffix scans (van Herk / Gil-Werman)."""
+    n = x.size
+    fill = -np.inf if op is np.maximum else np.inf
+    xp = np.concatenate([x, np.full((-n) % w, fill)])
+    blocks = xp.reshape(-1, w)
+    prefix = op.accumulate(blocks, axis=1).ravel()
+    suffix = op.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].ravel()
+    i = np.arange(n)
+    j = i - w + 1
+    out = op.accumulate(x)  # windows truncated at the start of the signal
+    full = j >= 0
+    out[full] = op(suffix[j[full]], prefix[i[full]])
+    return out
+
+
 def detect_r_peaks(ecg: np.ndarray, fs: float, refractory_s: float = 0.25, window_s: float = 2.0,
                    rel_threshold: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
-    """Causal R-peak detection: sample ``n-1`` is a peak when it exceeds ``rel_threshold`` times the running
-    range (running maximum minus running minimum) of the previous ``window_s`` seconds above the running minimum,
-    is a local maximum, and lies beyond the refractory period of the last peak. Decided at sample ``n`` (one
-    sample of latency). Nothing is detected in the first ``window_s / 2`` seconds (warm-up).
+    """Causal R-peak detection: sample ``i`` is a peak when it exceeds ``rel_threshold`` of the running range
+    (running maximum minus running minimum over the trailing ``window_s`` seconds, sample ``i`` included) above
+    the running minimum, is a local maximum (``x[i] >= x[i-1]`` and ``x[i] > x[i+1]``), and lies beyond the
+    refractory period of the previous peak. It is decided at sample ``i + 1`` (one sample of latency). Nothing
+    is detected in the first ``window_s / 2`` seconds (warm-up: the running range needs a beat in it).
 
     Returns ``(peak_indices, detection_indices)``.
     """
-    ecg = np.asarray(ecg, dtype=float)
+    x = np.asarray(ecg, dtype=float)
+    if x.size < 3:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
     n_win = max(3, int(window_s * fs))
+    hi = running_extreme(x, n_win, np.maximum)
+    lo = running_extreme(x, n_win, np.minimum)
+    i = np.arange(1, x.size - 1)
+    rng = hi[i] - lo[i]
+    cand = i[(i >= n_win // 2) & (rng > 0) & (x[i] - lo[i] > rel_threshold * rng) & (x[i] >= x[i - 1])
+             & (x[i] > x[i + 1])]
     refractory = int(refractory_s * fs)
-    peaks, detections = [], []
+    peaks = []
     last = -refractory - 1
-    # running max/min over the past window (causal), computed in blocks for speed
-    from collections import deque
-
-    qmax: deque = deque()
-    qmin: deque = deque()
-    for n in range(1, ecg.size):
-        i = n - 1
-        x = ecg[i]
-        while qmax and ecg[qmax[-1]] <= x:
-            qmax.pop()
-        qmax.append(i)
-        while qmin and ecg[qmin[-1]] >= x:
-            qmin.pop()
-        qmin.append(i)
-        if qmax[0] <= i - n_win:
-            qmax.popleft()
-        if qmin[0] <= i - n_win:
-            qmin.popleft()
-        if i < n_win // 2 or i - last <= refractory:  # warm-up: the running range needs a beat in it
-            continue
-        hi, lo = ecg[qmax[0]], ecg[qmin[0]]
-        if hi - lo <= 0:
-            continue
-        if x - lo > rel_threshold * (hi - lo) and x >= ecg[i - 1] and x > ecg[n]:
-            peaks.append(i)
-            detections.append(n)
-            last = i
-    return np.array(peaks, dtype=int), np.array(detections, dtype=int)
+    for k in cand.tolist():
+        if k - last > refractory:
+            peaks.append(k)
+            last = k
+    peaks = np.array(peaks, dtype=int)
+    return peaks, peaks + 1
 
 
 class MonitorPhase:
