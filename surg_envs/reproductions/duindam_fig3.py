@@ -11,15 +11,13 @@ The cubic B-spline basis is reported alongside (not in the paper).
 
 from __future__ import annotations
 
-import json
-import os
-
 import numpy as np
 
 from baselines import se3
 from baselines.heart_motion_estimation import fit_batch
-from surg_envs.evaluation import _jsonable, machine_info, package_versions
+from surg_envs.evaluation import machine_info, package_versions
 from surg_envs.physiology.heart_motion import PeriodicComponent
+from surg_envs.reproductions.outputs import write_outputs
 
 T_D, T_H = 4.0, 1.1
 FS = 500.0
@@ -133,15 +131,8 @@ def plot(result, path: str, basis: str = "triangular") -> None:
 
 
 def write(result, out_dir: str) -> dict[str, str]:
-    os.makedirs(out_dir, exist_ok=True)
-    paths = {"json": os.path.join(out_dir, "duindam_fig3.json"), "table": os.path.join(out_dir, "duindam_fig3.md"),
-             "figure": os.path.join(out_dir, "duindam_fig3.png")}
-    with open(paths["json"], "w") as fh:
-        json.dump(_jsonable({k: result[k] for k in ("errors", "versions", "machine", "seed")}), fh, indent=2)
-    with open(paths["table"], "w") as fh:
-        fh.write(markdown_table(result) + "\n")
-    plot(result, paths["figure"])
-    return paths
+    record = {k: result[k] for k in ("errors", "versions", "machine", "seed")}
+    return write_outputs(out_dir, "duindam_fig3", record, markdown_table(result), lambda path: plot(result, path))
 
 
 def run_cli(episodes: int = 1, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:

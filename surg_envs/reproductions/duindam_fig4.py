@@ -9,12 +9,10 @@ acceleration, held over each control period (1 ms here, to stay close to the con
 
 from __future__ import annotations
 
-import json
-import os
-
 import numpy as np
 
-from surg_envs.evaluation import _jsonable, machine_info, package_versions
+from surg_envs.evaluation import machine_info, package_versions
+from surg_envs.reproductions.outputs import write_outputs
 
 ENV_KWARGS = dict(reference_schedule="fig4", horizon_s=21.0, privileged=True, control_freq=1000.0, physics_dt=0.001,
                   delta=0.02, delta_after_fig4=0.01, initial_offset_m=0.01, initial_offset_deg=30.0,
@@ -139,17 +137,9 @@ def plot(result, path: str) -> None:
 
 
 def write(result, out_dir: str) -> dict[str, str]:
-    os.makedirs(out_dir, exist_ok=True)
-    paths = {"json": os.path.join(out_dir, "duindam_fig4.json"), "table": os.path.join(out_dir, "duindam_fig4.md"),
-             "figure": os.path.join(out_dir, "duindam_fig4.png")}
-    with open(paths["json"], "w") as fh:
-        json.dump(_jsonable({**summary(result), "env_kwargs": result["env_kwargs"],
-                             "policy_kwargs": result["policy_kwargs"], "versions": result["versions"],
-                             "machine": result["machine"], "seed": result["seed"]}), fh, indent=2)
-    with open(paths["table"], "w") as fh:
-        fh.write(markdown_table(result) + "\n")
-    plot(result, paths["figure"])
-    return paths
+    record = {**summary(result), **{k: result[k] for k in ("env_kwargs", "policy_kwargs", "versions", "machine",
+                                                            "seed")}}
+    return write_outputs(out_dir, "duindam_fig4", record, markdown_table(result), lambda path: plot(result, path))
 
 
 def run_cli(episodes: int = 1, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:

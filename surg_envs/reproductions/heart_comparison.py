@@ -8,12 +8,10 @@ the ``steady`` columns, after 6 s (the estimators use feedback during their 4.5 
 
 from __future__ import annotations
 
-import json
-import os
-
 import numpy as np
 
-from surg_envs.evaluation import _jsonable, evaluate, machine_info, package_versions
+from surg_envs.evaluation import evaluate, machine_info, package_versions
+from surg_envs.reproductions.outputs import write_outputs
 
 ENV_ID = "SurgEnvs/BeatingHeart-v0"
 POLICIES = ("duindam_sastry", "heart_linear_sum", "heart_feedback", "heart_perfect")
@@ -71,11 +69,4 @@ def markdown_table(result) -> str:
 
 
 def write(result, out_dir: str) -> dict[str, str]:
-    os.makedirs(out_dir, exist_ok=True)
-    paths = {"json": os.path.join(out_dir, "heart_comparison.json"),
-             "table": os.path.join(out_dir, "heart_comparison.md")}
-    with open(paths["json"], "w") as fh:
-        json.dump(_jsonable(result), fh, indent=2)
-    with open(paths["table"], "w") as fh:
-        fh.write(markdown_table(result) + "\n")
-    return paths
+    return write_outputs(out_dir, "heart_comparison", result, markdown_table(result))

@@ -12,14 +12,13 @@ command, stiffness and depth drawn from their ranges.
 
 from __future__ import annotations
 
-import json
-import os
 from collections.abc import Mapping
 
 import numpy as np
 
 from surg_envs.configs import load_config
-from surg_envs.evaluation import _jsonable, evaluate, machine_info, package_versions
+from surg_envs.evaluation import evaluate, machine_info, package_versions
+from surg_envs.reproductions.outputs import write_outputs
 
 SCENARIOS = ("trocar/krupa_fig3_scenario1", "trocar/krupa_fig3_scenario2")
 FIGURE_STRATEGIES = ("constant", "least squares", "adaptive")
@@ -161,16 +160,8 @@ def plot(result: Mapping, path: str) -> None:
 
 
 def write(result: Mapping, out_dir: str) -> dict[str, str]:
-    os.makedirs(out_dir, exist_ok=True)
-    paths = {"json": os.path.join(out_dir, "krupa_fig3.json"), "table": os.path.join(out_dir, "krupa_fig3.md"),
-             "figure": os.path.join(out_dir, "krupa_fig3.png")}
-    data = {k: v for k, v in result.items() if k != "traces"}
-    with open(paths["json"], "w") as fh:
-        json.dump(_jsonable(data), fh, indent=2, allow_nan=False)
-    with open(paths["table"], "w") as fh:
-        fh.write(markdown_table(result) + "\n")
-    plot(result, paths["figure"])
-    return paths
+    record = {k: v for k, v in result.items() if k != "traces"}
+    return write_outputs(out_dir, "krupa_fig3", record, markdown_table(result), lambda path: plot(result, path))
 
 
 def final_depth_errors(tr: Mapping) -> float:
