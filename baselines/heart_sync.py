@@ -155,7 +155,7 @@ class _PredictingPolicy(HeartSyncPolicy):
     """Shared by the estimating policies: warm-up with feedback, periodic refits, predictions for logging."""
 
     _estimating = {"n_basis": 20, "basis": "cubic_bspline", "forgetting": 0.1, "window_s": None, "warmup_s": 4.5,
-                   "refit_interval_s": 0.25, "lookahead_s": 0.0}
+                   "refit_interval_s": 0.5, "lookahead_s": 0.0}
 
     def reset(self, seed=None) -> None:
         super().reset(seed)
@@ -192,7 +192,7 @@ class DuindamSastryPolicy(_PredictingPolicy):
 
     Extra parameters: ``n_basis`` (20 per component), ``basis`` (``triangular``, or ``cubic_bspline``),
     ``forgetting`` (0.1 1/s), ``window_s`` (None), ``warmup_s`` (4.5 s: one breath plus margin, feedback before),
-    ``refit_interval_s`` (0.25 s), ``n_iter`` (3 warm-started alternating least-squares iterations per refit; the
+    ``refit_interval_s`` (0.5 s), ``n_iter`` (3 warm-started alternating least-squares iterations per refit; the
     first fit runs 30 from cold), ``lookahead_s`` (0). The estimator is updated with every sample (recursive sums)
     and solved every ``refit_interval_s``. Phase rates are the observed phase slopes. The policy's default basis
     is ``cubic_bspline``, not the estimator's triangular default: triangular windows make the predicted

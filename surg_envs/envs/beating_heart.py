@@ -35,9 +35,11 @@ OBS_LAYOUT = {
     "heart_pos": slice(0, 3), "heart_quat": slice(3, 7), "tool_pos": slice(7, 10), "tool_quat": slice(10, 14),
     "tool_twist": slice(14, 20), "delta": slice(20, 21), "E_quat": slice(21, 25), "ventilator_phase": slice(25, 27),
     "cardiac_phase": slice(27, 29), "ecg": slice(29, 30),
+    "relative_position_error": slice(30, 33), "relative_rotation_error": slice(33, 36),
 }
-PRIVILEGED_LAYOUT = {"true_heart_pos": slice(30, 33), "true_heart_quat": slice(33, 37),
-                     "true_heart_twist": slice(37, 43), "true_heart_twist_dot": slice(43, 49)}
+N_OBS = 36
+PRIVILEGED_LAYOUT = {"true_heart_pos": slice(36, 39), "true_heart_quat": slice(39, 43),
+                     "true_heart_twist": slice(43, 49), "true_heart_twist_dot": slice(49, 55)}
 FD_STEP = 1e-4  # s, central differences of the true heart motion (privileged twist and acceleration)
 
 
@@ -78,7 +80,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
     ``ValueError``; out-of-range actions are clipped and counted in ``info["n_clipped_actions"]``.
 
     ## Observation space
-    ``Box(float32)`` of 30 elements (49 with ``privileged=True``); slices in ``OBS_LAYOUT``:
+    ``Box(float32)`` of 36 elements (55 with ``privileged=True``); slices in ``OBS_LAYOUT``:
 
     | index | name | unit | meaning |
     |---|---|---|---|
@@ -92,7 +94,12 @@ class BeatingHeartEnv(MujocoTaskEnv):
     | 25-26 | ``ventilator_phase`` | - | (sin, cos) of 2 pi phi_d, from the ventilator |
     | 27-28 | ``cardiac_phase`` | - | (sin, cos) of 2 pi phi_h, derived causally from the ECG by R-peak detection |
     | 29 | ``ecg`` | mV | latest ECG sample |
-    | 30-48 | privileged only | | true heart position, quaternion, twist ``T_h^{0,0}`` and its derivative |
+    | 30-32 | ``relative_position_error`` | m | ``p - Delta r_z`` of Eq. 12 in the heart frame, from the measured heart pose |
+    | 33-35 | ``relative_rotation_error`` | rad | rotation vector of ``E^T R_r^h``, from the measured heart pose |
+    | 36-54 | privileged only | | true heart position, quaternion, twist ``T_h^{0,0}`` and its derivative |
+
+    The two relative-error features are computed from the measured (noisy, delayed) heart pose, i.e. from the
+    observation itself; they spare learned policies from differencing nearly equal absolute coordinates.
 
     ## Rewards
     ``reward = -J`` of Eq. 12 as named terms ``position`` (``J_tran = 1/2 k_p |p - Delta r_z|^2``, ``k_p`` = 1e6
@@ -237,7 +244,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
             self.user_ecg = (samples, fs, peaks, det)
 
         self._bind()
-        n_obs = 30 + (19 if self.privileged else 0)
+        n_obs = N_OBS + (19 if self.privileged else 0)
         self.observation_space = spaces.Box(-np.inf, np.inf, (n_obs,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
         self._obs_bound = self._observation_bound(n_obs)
@@ -262,10 +269,12 @@ class BeatingHeartEnv(MujocoTaskEnv):
         b[17:20] = 10.0  # m/s
         b[20] = 0.1
         b[29] = 20.0  # mV
-        if n > 30:
-            b[30:33] = 2.0
-            b[37:43] = 50.0
-            b[43:49] = 1e4
+        b[30:33] = 1.0  # m
+        b[33:36] = np.pi
+        if n > N_OBS:
+            b[36:39] = 2.0
+            b[43:49] = 50.0
+            b[49:55] = 1e4
         return b
 
     # --------------------------------------------------------------- signals
@@ -485,9 +494,15 @@ class BeatingHeartEnv(MujocoTaskEnv):
         q_r, p_r = self.tool_pose()
         phi_d, phi_h = self._phases_now(t)[2:]
         ecg = self.ecg[min(int(np.searchsorted(self.ecg_t, t, side="right")) - 1, self.ecg.size - 1)]
+        # relative errors of Eq. 12 from the measured heart pose
+        r_m = se3.quat_to_mat(q_m)
+        r_rel = r_m.T @ se3.quat_to_mat(q_r)
+        p_rel = r_m.T @ (p_r - p_m)
+        pos_err = p_rel - self._delta * r_rel[:, 2]
+        rot_err = se3.rotvec_from_quat(se3.mat_to_quat(self._e.T @ r_rel))
         parts = [p_m, se3.quat_canonical(q_m), p_r, se3.quat_canonical(q_r), self.tool_twist(), [self._delta],
                  self._e_quat, [math.sin(2 * math.pi * phi_d), math.cos(2 * math.pi * phi_d)],
-                 [math.sin(2 * math.pi * phi_h), math.cos(2 * math.pi * phi_h)], [ecg]]
+                 [math.sin(2 * math.pi * phi_h), math.cos(2 * math.pi * phi_h)], [ecg], pos_err, rot_err]
         if self.privileged:
             q_h, p_h = self._heart_now
             tw, tw_dot = self.heart_twist(t)
