@@ -195,3 +195,12 @@ def test_cli_evaluate_heart_reports_prediction_metrics(tmp_path, capsys):
         assert key in m
     assert set(m["prediction_rms_mm"]) == {"0ms", "20ms", "100ms"}
     assert 0 < m["prediction_rms_mm"]["0ms"] < 2.0
+
+
+def test_cli_reproduce_writes_figure_table_and_json(tmp_path, capsys):
+    assert main(["reproduce", "duindam-fig3", "--out", str(tmp_path)]) == 0
+    for name in ("duindam_fig3.png", "duindam_fig3.md", "duindam_fig3.json"):
+        assert (tmp_path / name).stat().st_size > 100
+    data = json.loads((tmp_path / "duindam_fig3.json").read_text())
+    assert data["errors"]["triangular"]["prediction_6_12s"]["translation_rms"] > 0
+    assert "prediction_6_12s" in capsys.readouterr().out
