@@ -31,9 +31,16 @@ def parse_json_arg(name: str, text: str | None) -> dict:
     return value
 
 
+def require_envs(*ids: str) -> None:
+    """One-line error for env ids that are not registered."""
+    unknown = [e for e in ids if e not in env_ids()]
+    if unknown:
+        names = repr(unknown[0]) if len(unknown) == 1 else str(unknown)
+        raise CLIError(f"unknown env {names}; registered: {', '.join(env_ids())}")
+
+
 def make_env(env_id: str, env_kwargs: dict):
-    if env_id not in env_ids():
-        raise CLIError(f"unknown env {env_id!r}; registered: {', '.join(env_ids())}")
+    require_envs(env_id)
     try:
         return gym.make(env_id, **env_kwargs)
     except (TypeError, ValueError) as e:
@@ -126,8 +133,7 @@ def cmd_evaluate(args) -> int:
     env_id, policy, env_kwargs, policy_kwargs = resolve_run_args(args)
     if args.episodes < 1:
         raise CLIError(f"--episodes must be a positive integer, got {args.episodes}")
-    if env_id not in env_ids():
-        raise CLIError(f"unknown env {env_id!r}; registered: {', '.join(env_ids())}")
+    require_envs(env_id)
     factory = policy_factory(policy, env_id, policy_kwargs)
     try:
         result = evaluate(env_id, factory, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
@@ -168,10 +174,7 @@ def cmd_bench(args) -> int:
     from surg_envs import benchmark
 
     envs = args.envs or None
-    if envs:
-        unknown = [e for e in envs if e not in env_ids()]
-        if unknown:
-            raise CLIError(f"unknown env(s) {unknown}; registered: {', '.join(env_ids())}")
+    require_envs(*(envs or []))
     results = benchmark.run(quick=args.quick, envs=envs, progress=not args.quiet)
     print(benchmark.markdown(results))
     benchmark.write(results, args.json, args.md)
@@ -189,8 +192,7 @@ def cmd_train(args) -> int:
         raise CLIError(f"training needs the rl extra: pip install 'surg-envs[rl]' ({e})") from None
     if args.algo not in ALGOS:
         raise CLIError(f"unknown algorithm {args.algo!r}; available: {', '.join(ALGOS)}")
-    if args.env not in env_ids():
-        raise CLIError(f"unknown env {args.env!r}; registered: {', '.join(env_ids())}")
+    require_envs(args.env)
     for name in ("timesteps", "n_envs"):
         v = getattr(args, name)
         if v is not None and v < 1:
@@ -214,9 +216,7 @@ def cmd_benchmark(args) -> int:
     except ImportError as e:
         raise CLIError(f"benchmarking needs the rl extra: pip install 'surg-envs[rl]' ({e})") from None
     envs = args.envs or env_ids()
-    unknown = [e for e in envs if e not in env_ids()]
-    if unknown:
-        raise CLIError(f"unknown env(s) {unknown}; registered: {', '.join(env_ids())}")
+    require_envs(*envs)
     algos = args.algos or list(ALGOS)
     bad = [a for a in algos if a not in ALGOS]
     if bad:
