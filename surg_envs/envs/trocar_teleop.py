@@ -333,7 +333,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
             qdot = self.physics.joint_velocity_for(a * self._twist_scale)
         else:
             qdot = a * limit
-        ratio = float(np.max(np.abs(qdot) / limit))
+        ratio = float((np.abs(qdot) / limit).max())
         if ratio > 1.0:
             return qdot / ratio, True
         return qdot, False
@@ -362,7 +362,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         q = self.data.qpos[:6]
         if lateral > self.hard_force_limit:
             return "lateral_force_limit"
-        if np.any(q < self._q_low) or np.any(q > self._q_high):
+        if (q < self._q_low).any() or (q > self._q_high).any():
             return "joint_limit"
         if not DEPTH_END[0] <= p.depth <= DEPTH_END[1]:
             return "depth_limit"
