@@ -78,13 +78,12 @@ def policy_factory(name: str, env_id: str, policy_kwargs: dict):
 
     if name.startswith("sb3:"):
         run_dir = name[4:]
-        try:
-            from agents.sb3_policy import SB3Policy
-            from agents.train import read_run
+        require_rl("--policy sb3:DIR")
+        from agents.sb3_policy import SB3Policy
+        from agents.train import read_run
 
+        try:
             read_run(run_dir)
-        except ImportError as e:
-            raise CLIError(f"--policy sb3:... needs the rl extra (stable-baselines3): {e}") from None
         except ValueError as e:
             raise CLIError(str(e)) from None
 
@@ -184,12 +183,19 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def require_rl(what: str) -> None:
+    import importlib.util
+
+    missing = [m for m in ("stable_baselines3", "torch") if importlib.util.find_spec(m) is None]
+    if missing:
+        raise CLIError(f"{what} needs the rl extra (missing {', '.join(missing)}): pip install 'surg-envs[rl]'")
+
+
 def cmd_train(args) -> int:
-    try:
-        from agents.train import train
-        from agents.zoo_config import ALGOS
-    except ImportError as e:
-        raise CLIError(f"training needs the rl extra: pip install 'surg-envs[rl]' ({e})") from None
+    require_rl("training")
+    from agents.train import train
+    from agents.zoo_config import ALGOS
+
     if args.algo not in ALGOS:
         raise CLIError(f"unknown algorithm {args.algo!r}; available: {', '.join(ALGOS)}")
     require_envs(args.env)
@@ -210,11 +216,10 @@ def cmd_train(args) -> int:
 
 
 def cmd_benchmark(args) -> int:
-    try:
-        from agents.benchmark import run_benchmark
-        from agents.zoo_config import ALGOS
-    except ImportError as e:
-        raise CLIError(f"benchmarking needs the rl extra: pip install 'surg-envs[rl]' ({e})") from None
+    require_rl("benchmarking")
+    from agents.benchmark import run_benchmark
+    from agents.zoo_config import ALGOS
+
     envs = args.envs or env_ids()
     require_envs(*envs)
     algos = args.algos or list(ALGOS)
