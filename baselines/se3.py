@@ -105,24 +105,32 @@ def quat_to_mat(q: np.ndarray) -> np.ndarray:
 def mat_to_quat(r: np.ndarray) -> np.ndarray:
     """Rotation matrix to unit quaternion (w >= 0), numerically stable (Shepperd's method), batched."""
     r = np.asarray(r, dtype=float)
+    if r.ndim == 2:
+        return _mat_to_quat_single(r)
     flat = r.reshape(-1, 3, 3)
     out = np.empty((flat.shape[0], 4))
     for i, m in enumerate(flat):
-        tr = m[0, 0] + m[1, 1] + m[2, 2]
-        if tr > 0:
-            s = 2.0 * np.sqrt(tr + 1.0)
-            q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-        elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-            s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-            q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-        elif m[1, 1] > m[2, 2]:
-            s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-            q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-        else:
-            s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-            q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-        out[i] = q
-    return quat_canonical(quat_normalize(out)).reshape(r.shape[:-2] + (4,))
+        out[i] = _mat_to_quat_single(m)
+    return out.reshape(r.shape[:-2] + (4,))
+
+
+def _mat_to_quat_single(m: np.ndarray) -> np.ndarray:
+    """Shepperd's method for one 3x3 rotation matrix."""
+    (a, b, c), (d, e, f), (g, h, i) = np.asarray(m, dtype=float).tolist()
+    tr = a + e + i
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [0.25 * s, (h - f) / s, (c - g) / s, (d - b) / s]
+    elif a > e and a > i:
+        s = 2.0 * math.sqrt(1.0 + a - e - i)
+        q = [(h - f) / s, 0.25 * s, (b + d) / s, (c + g) / s]
+    elif e > i:
+        s = 2.0 * math.sqrt(1.0 + e - a - i)
+        q = [(c - g) / s, (b + d) / s, 0.25 * s, (f + h) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + i - a - e)
+        q = [(d - b) / s, (c + g) / s, (f + h) / s, 0.25 * s]
+    return quat_canonical(quat_normalize(np.array(q)))
 
 
 def quat_from_rotvec(r: np.ndarray) -> np.ndarray:
@@ -143,6 +151,11 @@ def quat_from_rotvec(r: np.ndarray) -> np.ndarray:
 def rotvec_from_quat(q: np.ndarray) -> np.ndarray:
     """Unit quaternion to exponential coordinates (angle in [0, pi])."""
     q = quat_canonical(quat_normalize(q))
+    if q.ndim == 1:
+        w, x, y, z = q.tolist()
+        s = math.sqrt(x * x + y * y + z * z)
+        k = 2.0 * math.atan2(s, w) / s if s > 1e-12 else 2.0
+        return np.array([k * x, k * y, k * z])
     v = q[..., 1:]
     s = np.linalg.norm(v, axis=-1, keepdims=True)
     angle = 2.0 * np.arctan2(s, q[..., :1])

@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from baselines import se3
+from baselines.heart_sync_controller import error_terms
 from surg_envs.mujoco_env import MujocoTaskEnv
 from surg_envs.physiology.ecg import DEFAULT_FS, MonitorPhase, detect_r_peaks, synthesize_ecg
 from surg_envs.physiology.heart_motion import HeartMotionModel, PeriodicComponent, respiratory_default
@@ -46,18 +47,6 @@ FD_STEP = 1e-4  # s, central differences of the true heart motion (privileged tw
 def rot_z(angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def error_function(h_rel: np.ndarray, delta: float, e: np.ndarray, k_p: float, k: np.ndarray):
-    """Eq. 12: ``J = 1/2 k_p |p - Delta r_z|^2 + sum_i k_i (1 - e_i . r_i)`` for ``H_r^h = h_rel``.
-
-    Returns ``(J_tran, J_rot)``.
-    """
-    r, p = h_rel[:3, :3], h_rel[:3, 3]
-    err = p - delta * r[:, 2]
-    j_tran = 0.5 * k_p * float(err @ err)
-    j_rot = float(sum(k[i] * (1.0 - e[:, i] @ r[:, i]) for i in range(3)))
-    return j_tran, j_rot
 
 
 class BeatingHeartEnv(MujocoTaskEnv):
@@ -514,7 +503,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
 
     def _info(self, t: float) -> dict:
         h_rel = self.relative_pose(t)
-        j_tran, j_rot = error_function(h_rel, self._delta, self._e, K_P, self._k_rot)
+        j_tran, j_rot = error_terms(h_rel, self._delta, self._e, K_P, self._k_rot)  # Eq. 12
         err = h_rel[:3, 3] - self._delta * h_rel[:3, 2]
         cos_angle = (np.trace(self._e.T @ h_rel[:3, :3]) - 1.0) / 2.0
         phi_d, phi_h, obs_d, obs_h = self._phases_now(t)
