@@ -273,19 +273,9 @@ def _als_from_sums(S, U, V, n_iter, b0=None):
     return a, b
 
 
-def _mq(Q):
-    """``Mq(Q)`` with ``right(b)^T Q = Mq(Q) b`` (linear in b), batched over Q."""
-    # right(b)^T Q: right(b) is linear in b: right(b) = sum_c b_c E_c  =>  right(b)^T Q = [E_c^T Q]_c
-    basis = _right(np.eye(4))  # (4, 4, 4): E_c
-    return np.einsum("cij,ni->njc", basis, Q)
-
-
-def _nq(Q):
-    basis = _left(np.eye(4))
-    return np.einsum("cij,ni->njc", basis, Q)
-
-
-_MQ_BASIS = np.einsum("cij->jci", _right(np.eye(4)))  # Mq(Q) = _MQ_BASIS @ Q
+# right(b) and left(a) are linear in their argument, right(b) = sum_c b_c right(e_c); hence
+# right(b)^T Q = Mq(Q) b with Mq(Q) = _MQ_BASIS @ Q, and left(a)^T Q = Nq(Q) a with Nq(Q) = _NQ_BASIS @ Q
+_MQ_BASIS = np.einsum("cij->jci", _right(np.eye(4)))
 _NQ_BASIS = np.einsum("cij->jci", _left(np.eye(4)))
 
 

@@ -15,7 +15,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from surg_envs.validation import check_choice, check_number
+from surg_envs.validation import check_action, check_choice, check_number
 
 RENDER_MODES = ("rgb_array", "depth_array")
 
@@ -75,6 +75,7 @@ class MujocoTaskEnv(gym.Env):
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / self.control_dt)))
         self._renderer = None
         self._warning_count = 0
+        self._n_clipped = 0
 
     # ------------------------------------------------------------------ physics
     def _warnings_total(self) -> int:
@@ -95,6 +96,21 @@ class MujocoTaskEnv(gym.Env):
         if stable and self.model.na and not math.isfinite(float(self.data.act.sum())):
             stable = False
         return stable
+
+    # ----------------------------------------------------------------- actions
+    def _clip_action(self, action) -> np.ndarray:
+        """Reject NaN/inf and wrong shapes (``ValueError``), clip to [-1, 1] and count clipped actions in
+        ``self._n_clipped`` (reported as ``info["n_clipped_actions"]``)."""
+        a = check_action(action, self.action_space.shape)
+        clipped = np.clip(a, -1.0, 1.0)
+        if not np.array_equal(clipped, a):
+            self._n_clipped += 1
+        return clipped
+
+    @staticmethod
+    def _layout_ranges(*layouts: dict) -> dict[str, tuple[int, int]]:
+        """Observation layouts (name -> slice) as JSON-friendly ``(start, stop)`` pairs for ``policy_params``."""
+        return {k: (s.start, s.stop) for layout in layouts for k, s in layout.items()}
 
     # ---------------------------------------------------------------- rendering
     def render(self):

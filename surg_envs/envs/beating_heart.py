@@ -21,7 +21,7 @@ from surg_envs.physiology.recordings import (
 )
 from surg_envs.physiology.timing import CycleSchedule, random_schedule
 from surg_envs.tasks.reward_terms import RewardTerms
-from surg_envs.validation import check_action, check_choice, check_number, check_positive
+from surg_envs.validation import check_choice, check_number, check_positive
 
 DEG = math.pi / 180.0
 LEAD_IN_S = 3.0  # ECG before t = 0, so that the monitor has seen beats when the episode starts
@@ -234,11 +234,9 @@ class BeatingHeartEnv(MujocoTaskEnv):
 
         self._bind()
         n_obs = N_OBS + (19 if self.privileged else 0)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (n_obs,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
         self._obs_bound = self._observation_bound(n_obs)
         self.observation_space = spaces.Box(-self._obs_bound, self._obs_bound, dtype=np.float32)
-        self._n_clipped = 0
         self._phase_cache = None
         self._obs = np.zeros(n_obs, dtype=np.float32)
 
@@ -384,14 +382,11 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self._e_quat = se3.mat_to_quat(e)
         obs = self._observation()
         info = self._info(0.0)
-        info.update(reward_terms={k: 0.0 for k in self.rewards.weights}, reward_weights=dict(self.rewards.weights))
+        info.update(reward_terms=self.rewards.zero_terms(), reward_weights=dict(self.rewards.weights))
         return obs, info
 
     def step(self, action):
-        a = check_action(action, (6,))
-        clipped = np.clip(a, -1.0, 1.0)
-        if not np.array_equal(clipped, a):
-            self._n_clipped += 1
+        clipped = self._clip_action(action)
         if self.action_mode == "acceleration":
             acc = clipped * self._acc_scale
         else:
@@ -521,15 +516,14 @@ class BeatingHeartEnv(MujocoTaskEnv):
     def _unstable_step(self):
         info = dict(getattr(self, "_last_info", {}) or self._info(0.0))
         info.update(sim_unstable=True, termination_reason="sim_unstable",
-                    reward_terms={k: 0.0 for k in self.rewards.weights}, reward_weights=dict(self.rewards.weights),
+                    reward_terms=self.rewards.zero_terms(), reward_weights=dict(self.rewards.weights),
                     n_clipped_actions=self._n_clipped, phase_source=dict(self.phase_source))
         return self._obs.copy(), 0.0, False, True, info
 
     def policy_params(self) -> dict:
-        layout = dict(OBS_LAYOUT, **(PRIVILEGED_LAYOUT if self.privileged else {}))
         return {
             "control_dt": self.control_dt,
-            "obs_layout": {k: (s.start, s.stop) for k, s in layout.items()},
+            "obs_layout": self._layout_ranges(OBS_LAYOUT, PRIVILEGED_LAYOUT if self.privileged else {}),
             "action_mode": self.action_mode,
             "acceleration_scale": self._acc_scale.tolist(),
             "velocity_scale": self._vel_scale.tolist(),

@@ -14,7 +14,6 @@ from surg_envs.mujoco_env import MujocoTaskEnv
 from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.tasks.surgeon_commands import PROFILES, SurgeonCommand
 from surg_envs.validation import (
-    check_action,
     check_choice,
     check_number,
     check_positive,
@@ -206,7 +205,6 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         self._home_det = self.physics.abs_det_jacobian
         self._q_low = self.physics.joint_range[:, 0] + JOINT_LIMIT_MARGIN
         self._q_high = self.physics.joint_range[:, 1] - JOINT_LIMIT_MARGIN
-        self._action_shape = self.action_space.shape
         self._reset_episode_state()
 
     # ------------------------------------------------------------------ setup
@@ -258,14 +256,11 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         obs = self._observation(true_ft)
         info = self._base_info(true_ft)
         self._last_base_info = info
-        info.update(reward_terms={k: 0.0 for k in self.rewards.weights}, reward_weights=self._weights_copy())
+        info.update(reward_terms=self.rewards.zero_terms(), reward_weights=dict(self.rewards.weights))
         return obs, info
 
     def step(self, action):
-        a = check_action(action, self._action_shape)
-        clipped = np.clip(a, -1.0, 1.0)
-        if not np.array_equal(clipped, a):
-            self._n_clipped += 1
+        clipped = self._clip_action(action)
         qdot, saturated = self._joint_velocity(clipped)
         self.data.ctrl[:] = qdot
         w_active = self._w_star
@@ -303,7 +298,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         self._last_base_info = info
         info.update(
             reward_terms=terms,
-            reward_weights=self._weights_copy(),
+            reward_weights=dict(self.rewards.weights),
             cost=cost,
             achieved_command=achieved,
             executed_command=w_active,
@@ -315,10 +310,9 @@ class TrocarTeleopEnv(MujocoTaskEnv):
     def policy_params(self) -> dict:
         """Static, public facts a controller may use (no hidden state): control period, observation layout,
         action mode and scaling, the shaft length l (sensor origin to tool tip) and the force limit."""
-        layout = dict(OBS_LAYOUT, **(PRIVILEGED_LAYOUT if self.privileged else {}))
         return {
             "control_dt": self.control_dt,
-            "obs_layout": {k: (s.start, s.stop) for k, s in layout.items()},
+            "obs_layout": self._layout_ranges(OBS_LAYOUT, PRIVILEGED_LAYOUT if self.privileged else {}),
             "action_mode": self.action_mode,
             "twist_scale": self._twist_scale.tolist(),
             "joint_velocity_limit": self.physics.joint_velocity_limit.tolist(),
@@ -370,9 +364,6 @@ class TrocarTeleopEnv(MujocoTaskEnv):
             return "singularity"
         return ""
 
-    def _weights_copy(self) -> dict:
-        return self.rewards.weights.copy()
-
     def _base_info(self, true_ft: np.ndarray) -> dict:
         p = self.physics
         return {
@@ -397,7 +388,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         info.update(
             sim_unstable=True,
             termination_reason="sim_unstable",
-            reward_terms={k: 0.0 for k in self.rewards.weights},
+            reward_terms=self.rewards.zero_terms(),
             reward_weights=dict(self.rewards.weights),
             success=self._success,
             n_clipped_actions=self._n_clipped,

@@ -168,12 +168,6 @@ class TrocarPhysics:
         mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, self.tip_sid, self._vel6, 1)
         return np.concatenate([self._vel6[3:], self._vel6[:3]])
 
-    def tip_jacobian(self) -> np.ndarray:
-        """The natural Jacobian J_N (6x6): arm joint velocities to the tip twist expressed in F_c."""
-        mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self.tip_sid)
-        rt = self.data.site_xmat[self.tip_sid].reshape(3, 3).T
-        return np.vstack([rt @ self._jacp[:, :6], rt @ self._jacr[:, :6]])
-
     def update_jacobian(self) -> None:
         """Compute J_N at the current state and factor ``J_N^T J_N`` (Cholesky), for :meth:`joint_velocity_for`
         and :attr:`abs_det_jacobian` (``|det J_N|``, the manipulability used for singularity detection)."""
@@ -193,15 +187,11 @@ class TrocarPhysics:
         mujoco.mju_cholSolve(self._qdot, self._chol, self._rhs)
         return self._qdot.copy()
 
-    def ft_raw(self) -> np.ndarray:
-        """Raw F/T sensor reading (force N, torque N m) in the sensor frame: the wrench the flange exerts on the
-        instrument, weight and dynamics included (MuJoCo's force/torque sensor convention)."""
-        s = self.data.sensordata
-        return np.concatenate([s[self._f_adr:self._f_adr + 3], s[self._t_adr:self._t_adr + 3]])
-
     def ft_external(self, compensate_gravity: bool = True) -> np.ndarray:
         """Wrench exerted by the environment (the trocar) on the instrument, in the sensor frame (force, torque
-        about the sensor origin), as a tared F/T sensor reports it.
+        about the sensor origin), as a tared F/T sensor reports it. MuJoCo's force/torque sensors give the wrench
+        the flange exerts on the instrument (weight and dynamics included); its negative is the wrench of
+        everything else on the instrument.
 
         With ``compensate_gravity`` the instrument's weight (known mass and centre of mass, orientation from the
         joint encoders) is removed, like a real sensor's tool-weight compensation; without it the weight stays in.

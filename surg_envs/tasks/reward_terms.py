@@ -22,5 +22,9 @@ class RewardTerms:
             weights[name] = check_number(f"reward_weights[{name!r}]", value, -1e6, 1e6)
         self.weights = weights
 
+    def zero_terms(self) -> dict[str, float]:
+        """Every term at 0 (reset, and steps where nothing was simulated)."""
+        return dict.fromkeys(self.weights, 0.0)
+
     def combine(self, terms: Mapping[str, float]) -> float:
         return float(sum(self.weights[k] * terms[k] for k in self.weights))
