@@ -4,7 +4,6 @@ horizontal lines)."""
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -14,7 +13,8 @@ import numpy as np
 
 from agents.train import learning_curve, train
 from agents.zoo_config import ConfigError, load_budget, load_hyperparameters
-from surg_envs.evaluation import _jsonable, evaluate, machine_info, package_versions
+from surg_envs.evaluation import aggregate, evaluate, machine_info, package_versions
+from surg_envs.reproductions.outputs import write_outputs
 
 KEY_METRICS = {
     "SurgEnvs/TrocarTeleop": ("episode_return", "max_lateral_force_N", "rms_lateral_force_N", "success",
@@ -93,11 +93,7 @@ def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir
             entry["agents"][algo] = {"timesteps": steps, "runs": runs, "aggregate": _across_seeds(runs, env_id)}
         results["envs"][env_id] = entry
         _plot_curves(env_id, entry, os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png"))
-    paths = {"json": os.path.join(out_dir, "results.json"), "table": os.path.join(out_dir, "results.md")}
-    with open(paths["json"], "w") as fh:
-        json.dump(_jsonable(results), fh, indent=2)
-    with open(paths["table"], "w") as fh:
-        fh.write(markdown(results) + "\n")
+    paths = write_outputs(out_dir, "results", results, markdown(results))
     for env_id in envs:
         paths[f"curve {env_id}"] = os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png")
     return paths
@@ -105,13 +101,9 @@ def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir
 
 def _across_seeds(runs, env_id) -> dict:
     """Mean and spread over seeds of each seed's mean metric."""
-    out = {}
-    for key in key_metrics(env_id):
-        vals = [r["aggregate"][key]["mean"] for r in runs if key in r["aggregate"] and "mean" in r["aggregate"][key]]
-        if vals:
-            out[key] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "min": float(np.min(vals)),
-                        "max": float(np.max(vals)), "n": len(vals)}
-    return out
+    per_seed = [{key: r["aggregate"][key]["mean"] for key in key_metrics(env_id)
+                 if "mean" in r["aggregate"].get(key, {})} for r in runs]
+    return aggregate(per_seed)
 
 
 def _fmt(a) -> str:

@@ -132,3 +132,17 @@ def test_ppo_clearly_beats_random_on_trocar(tmp_path):
     assert r_ppo > r_rnd + 0.5 * abs(r_rnd), (r_ppo, r_rnd)
     assert f_ppo < 0.5 * f_rnd, (f_ppo, f_rnd)
     assert np.isfinite(r_ppo)
+
+
+def test_benchmark_writes_table_json_and_curves(tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert main(["benchmark", "--envs", ENV_ID, "--algos", "ppo", "--seeds", "1", "--timesteps", "512",
+                 "--episodes", "1", "--out", str(out), "--quiet"]) == 0
+    data = json.loads((out / "results.json").read_text())
+    entry = data["envs"][ENV_ID]
+    assert {"hybrid_ls", "hybrid_adaptive", "hybrid_constant", "zero", "random"} <= set(entry["reference"])
+    ppo = entry["agents"]["ppo"]
+    assert len(ppo["runs"]) == 1 and ppo["runs"][0]["timesteps"] >= 512
+    assert ppo["aggregate"]["episode_return"]["n"] == 1 and "max_lateral_force_N" in ppo["aggregate"]
+    assert "ppo (1 seeds)" in (out / "results.md").read_text()
+    assert (out / f"curve_{ENV_ID.split('/')[-1]}.png").stat().st_size > 1000
