@@ -1,0 +1,84 @@
+"""Golden rollouts: the recorded behaviour of every frozen env id, and the code that records and replays it.
+
+A golden file holds, for each (policy, seed), the observations, rewards, termination flags and the scalar
+``info`` entries of a seeded rollout (``STEPS`` control steps, with a seeded reset whenever an episode ends).
+``tests/test_golden.py`` replays them and compares exactly. A deliberate change of an env's behaviour gets a new
+``-vN`` id and a new golden file; the old file is never re-recorded.
+
+Record (only for a new id): ``python -m tests.golden SurgEnvs/Name-vN``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+DATA = Path(__file__).parent / "data"
+STEPS = 300
+SEEDS = (0, 1, 2)
+#: the policies recorded per env id: zero, random and the paper's reference controller
+POLICIES = {
+    "SurgEnvs/TrocarTeleop-v0": ("zero", "random", "hybrid_ls"),
+    "SurgEnvs/BeatingHeart-v0": ("zero", "random", "duindam_sastry"),
+}
+
+
+def golden_path(env_id: str) -> Path:
+    return DATA / ("golden_" + env_id.replace("/", "_").replace("-", "_") + ".npz")
+
+
+def rollout(env_id: str, policy_name: str, seed: int, steps: int = STEPS) -> dict[str, np.ndarray]:
+    """Run ``steps`` control steps; return arrays keyed ``obs``, ``reward``, ``terminated``, ``truncated`` and
+    ``info.<key>`` for every scalar (number or bool) info entry."""
+    import surg_envs  # noqa: F401
+    from baselines.registry import make_policy
+
+    env = gym.make(env_id)
+    try:
+        policy = make_policy(policy_name, env_id, env.observation_space, env.action_space,
+                             env.unwrapped.policy_params())
+        obs, info = env.reset(seed=seed)
+        policy.reset(seed=seed)
+        rec: dict[str, list] = {"obs": [obs], "reward": [], "terminated": [], "truncated": []}
+        infos: list[dict] = [info]
+        episode = 0
+        for _ in range(steps):
+            obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+            rec["obs"].append(obs)
+            rec["reward"].append(reward)
+            rec["terminated"].append(terminated)
+            rec["truncated"].append(truncated)
+            infos.append(info)
+            if terminated or truncated:
+                episode += 1
+                obs, info = env.reset(seed=seed + 1000 * episode)
+                policy.reset(seed=seed + 1000 * episode)
+                rec["obs"].append(obs)
+                infos.append(info)
+        out = {k: np.asarray(v) for k, v in rec.items()}
+        keys = sorted({k for i in infos for k, v in i.items() if isinstance(v, (bool, int, float, np.number))})
+        for k in keys:
+            out["info." + k] = np.asarray([float(i.get(k, np.nan)) for i in infos])
+        return out
+    finally:
+        env.close()
+
+
+def record(env_id: str) -> Path:
+    arrays = {}
+    for name in POLICIES[env_id]:
+        for seed in SEEDS:
+            for k, v in rollout(env_id, name, seed).items():
+                arrays[f"{name}/{seed}/{k}"] = v
+    path = golden_path(env_id)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **arrays)
+    return path
+
+
+if __name__ == "__main__":
+    for env_id in sys.argv[1:]:
+        print(record(env_id))
