@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baselines import se3
+from surg_envs.geometry import se3
 
 BASES = ("triangular", "cubic_bspline")
 
@@ -130,7 +130,7 @@ class MotionFit:
     def pose(self, phi_d, phi_h):
         """``(q, p)`` of ``H_h^0 = H_d^0 H_h^d`` (Eq. 7) at the given phases."""
         (q_d, p_d), (q_h, p_h) = self.components(phi_d, phi_h)
-        return se3.quat_mul(q_d, q_h), p_d + np.einsum("nij,nj->ni", se3.quat_to_mat(q_d), p_h)
+        return se3.compose_pose(q_d, p_d, q_h, p_h)
 
     @staticmethod
     def _normalised(u, u1, u2):
@@ -187,30 +187,6 @@ class MotionFit:
         return q, p, se3.twist_from_motion(p, p1, w), se3.twist_dot_from_motion(p, p1, p2, w, w1)
 
 
-# --- left/right multiplication matrices of the Hamilton product: q * p = left(q) p = right(p) q -------------
-def _left(q):
-    w, x, y, z = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
-    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, -z, y], -1),
-                     np.stack([y, z, w, -x], -1), np.stack([z, -y, x, w], -1)], -2)
-
-
-def _right(p):
-    w, x, y, z = np.moveaxis(np.asarray(p, dtype=float), -1, 0)
-    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, z, -y], -1),
-                     np.stack([y, -z, w, x], -1), np.stack([z, y, -x, w], -1)], -2)
-
-
-def _hemisphere(quats: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """Flip quaternions to the hemisphere of ``ref`` (q and -q are the same rotation)."""
-    s = np.sign(quats @ ref)
-    s[s == 0] = 1.0
-    return quats * s[:, None]
-
-
-def _solve_spd(m: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    return np.linalg.solve(m, rhs)
-
-
 def _gauge_rotation(a: np.ndarray, b: np.ndarray, basis_d: PeriodicBasis) -> tuple[np.ndarray, np.ndarray]:
     """Re-express ``(a, b)`` so that ``Q_d(0)`` is the identity: ``a_j <- a_j g^-1``, ``b_k <- g b_k``."""
     g = se3.quat_normalize(basis_d.dense([0.0]) @ a)[0]
@@ -233,7 +209,8 @@ def _gauge_scale(ee: np.ndarray, rel: float) -> float:
     return rel * max(float(np.trace(ee)) / ee.shape[0], 1e-300)
 
 
-def _ridge(m: np.ndarray, rel: float = 1e-9) -> np.ndarray:
+def ridge(m: np.ndarray, rel: float = 1e-9) -> np.ndarray:
+    """``m`` plus a ridge of ``rel`` times its mean diagonal (keeps rank-deficient normal equations solvable)."""
     return m + rel * max(float(np.trace(m)) / m.shape[0], 1e-300) * np.eye(m.shape[0])
 
 
@@ -252,7 +229,7 @@ def _translation_system(S, Y, basis_h, knots_r, gauge_weight):
     rhs_c = Y.sum(axis=1).reshape(-1)
     rhs_e = np.einsum("mab,mka->kb", knots_r, Y).reshape(-1)
     m = np.block([[cc, ce], [ce.T, ee]])
-    return _ridge(m), np.concatenate([rhs_c, rhs_e])
+    return ridge(m), np.concatenate([rhs_c, rhs_e])
 
 
 def _als_from_sums(S, U, V, n_iter, b0=None):
@@ -266,17 +243,17 @@ def _als_from_sums(S, U, V, n_iter, b0=None):
     for _ in range(n_iter):
         g = (s2 @ (b @ b.T).reshape(-1)).reshape(nd, nd)  # sum w B_dj B_dm |Q_h|^2
         rhs = np.einsum("jkab,kb->ja", U, b)
-        a = _solve_spd(_ridge(g), rhs)
+        a = np.linalg.solve(ridge(g), rhs)
         g = ((a @ a.T).reshape(-1) @ s2).reshape(nh, nh)  # sum w B_hk B_hl |Q_d|^2
         rhs = np.einsum("jkab,jb->ka", V, a)
-        b = _solve_spd(_ridge(g), rhs)
+        b = np.linalg.solve(ridge(g), rhs)
     return a, b
 
 
 # right(b) and left(a) are linear in their argument, right(b) = sum_c b_c right(e_c); hence
 # right(b)^T Q = Mq(Q) b with Mq(Q) = _MQ_BASIS @ Q, and left(a)^T Q = Nq(Q) a with Nq(Q) = _NQ_BASIS @ Q
-_MQ_BASIS = np.einsum("cij->jci", _right(np.eye(4)))
-_NQ_BASIS = np.einsum("cij->jci", _left(np.eye(4)))
+_MQ_BASIS = np.einsum("cij->jci", se3.quat_right(np.eye(4)))
+_NQ_BASIS = np.einsum("cij->jci", se3.quat_left(np.eye(4)))
 
 
 def fit_batch(phi_d, phi_h, quats, positions, weights=None, n_basis: int = 20, basis: str = "triangular",
@@ -287,7 +264,7 @@ def fit_batch(phi_d, phi_h, quats, positions, weights=None, n_basis: int = 20, b
     (default 1). ``n_basis`` functions of kind ``basis`` per component.
     """
     phi_d, phi_h = np.asarray(phi_d, float), np.asarray(phi_h, float)
-    quats = _hemisphere(np.asarray(quats, float), np.asarray(quats, float)[0])
+    quats = se3.quat_hemisphere(np.asarray(quats, float), np.asarray(quats, float)[0])
     positions = np.asarray(positions, float)
     n = phi_d.size
     w = np.ones(n) if weights is None else np.asarray(weights, float)
@@ -301,13 +278,13 @@ def fit_batch(phi_d, phi_h, quats, positions, weights=None, n_basis: int = 20, b
     for _ in range(n_iter):
         q_h = Bh @ b
         # Q_d * Q_h = right(Q_h) Q_d = sum_j B_dj right(Q_h) a_j
-        design = np.einsum("nj,nab->najb", Bd, _right(q_h)).reshape(4 * n, 4 * n_basis) * np.repeat(sw, 4)[:, None]
+        design = np.einsum("nj,nab->najb", Bd, se3.quat_right(q_h)).reshape(4 * n, 4 * n_basis) * np.repeat(sw, 4)[:, None]
         m = design.T @ design
-        a = _solve_spd(_ridge(m), design.T @ target).reshape(n_basis, 4)
+        a = np.linalg.solve(ridge(m), design.T @ target).reshape(n_basis, 4)
         q_d = Bd @ a
-        design = np.einsum("nk,nab->nakb", Bh, _left(q_d)).reshape(4 * n, 4 * n_basis) * np.repeat(sw, 4)[:, None]
+        design = np.einsum("nk,nab->nakb", Bh, se3.quat_left(q_d)).reshape(4 * n, 4 * n_basis) * np.repeat(sw, 4)[:, None]
         m = design.T @ design
-        b = _solve_spd(_ridge(m), design.T @ target).reshape(n_basis, 4)
+        b = np.linalg.solve(ridge(m), design.T @ target).reshape(n_basis, 4)
     a, b = _gauge_rotation(a, b, bd_basis)
     # --- translation: p_i = R_d(phi_d) p_h(phi_h) + p_d(phi_d), R_d blended from the knot rotations
     knots_r = _knot_rotations(a)
@@ -319,7 +296,7 @@ def fit_batch(phi_d, phi_h, quats, positions, weights=None, n_basis: int = 20, b
     beta = bh_basis.dense([0.0])[0]
     ee = m[3 * n_basis:, 3 * n_basis:]
     m[3 * n_basis:, 3 * n_basis:] += _gauge_scale(ee, gauge_weight) * np.kron(np.outer(beta, beta), np.eye(3))
-    x = _solve_spd(_ridge(m), design.T @ (positions * sw[:, None]).reshape(-1))
+    x = np.linalg.solve(ridge(m), design.T @ (positions * sw[:, None]).reshape(-1))
     c, e = x[: 3 * n_basis].reshape(n_basis, 3), x[3 * n_basis:].reshape(n_basis, 3)
     return MotionFit(bd_basis, bh_basis, a, b, c, e)
 
@@ -397,6 +374,6 @@ class RecursiveMotionEstimator:
         a, b = _als_from_sums(self.S, self.U, self.V, self.n_iter if n_iter is None else n_iter, b0)
         a, b = _gauge_rotation(a, b, self.basis_d)
         m, rhs = _translation_system(self.S, self.Y, self.basis_h, _knot_rotations(a), self.gauge_weight)
-        x = _solve_spd(m, rhs)
+        x = np.linalg.solve(m, rhs)
         n = self.n
         return MotionFit(self.basis_d, self.basis_h, a, b, x[: 3 * n].reshape(n, 3), x[3 * n:].reshape(n, 3))

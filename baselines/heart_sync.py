@@ -21,8 +21,8 @@ from types import MappingProxyType
 
 import numpy as np
 
-from baselines import se3
-from baselines.heart_motion_estimation import PeriodicBasis, RecursiveMotionEstimator
+from surg_envs.geometry import se3
+from baselines.heart_motion_estimation import PeriodicBasis, RecursiveMotionEstimator, ridge
 from baselines.heart_sync_controller import SynchronizingController
 from baselines.policy import Policy
 
@@ -256,8 +256,7 @@ class LinearSumPolicy(_PredictingPolicy):
         m = self._m.copy()
         beta = self.basis.dense([0.0])[0]
         m[n:, n:] += 1e6 * np.outer(beta, beta)  # gauge p_h(0) = 0
-        m += 1e-9 * max(np.trace(m) / m.shape[0], 1e-300) * np.eye(2 * n)
-        self._fit = np.linalg.solve(m, self._r)
+        self._fit = np.linalg.solve(ridge(m), self._r)
 
     def _predict(self, phi_d, phi_h, rd, rh, fb):
         q_fb, _, t_fb, _ = fb

@@ -1,4 +1,5 @@
-"""The explicit synchronizing controller of Duindam & Sastry, Sec. IV (Eqs. 11-17), NumPy only.
+"""The explicit synchronizing controller of Duindam & Sastry, Sec. IV (Eqs. 13-17); the cost J it descends (Eq. 12)
+is the task's, in ``surg_envs/tasks/heart_pose_cost.py``.
 
 Frames: 0 inertial, h the area of interest on the heart, r the tool ("robot"). Twists are ``(omega, v)``
 (Eq. 4). ``H_r^h = H_h^{0,-1} H_r^0 = [r_x r_y r_z p]`` (Eq. 11).
@@ -8,20 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines import se3
-
-
-def error_terms(h_rel: np.ndarray, delta: float, e: np.ndarray, k_p: float, k) -> tuple[float, float]:
-    """The two parts of Eq. 12 for ``H_r^h = h_rel``: ``(J_tran, J_rot) = (1/2 k_p |p - Delta r_z|^2,
-    sum_i k_i (1 - e_i^T r_i))``."""
-    r, p = h_rel[:3, :3], h_rel[:3, 3]
-    err = p - delta * r[:, 2]
-    return 0.5 * k_p * float(err @ err), float(sum(k[i] * (1.0 - e[:, i] @ r[:, i]) for i in range(3)))
-
-
-def error_function(h_rel: np.ndarray, delta: float, e: np.ndarray, k_p: float, k) -> float:
-    """Eq. 12: ``J = 1/2 k_p |p - Delta r_z|^2 + sum_i k_i (1 - e_i^T r_i)``."""
-    return sum(error_terms(h_rel, delta, e, k_p, k))
+from surg_envs.geometry import se3
+from surg_envs.tasks.heart_pose_cost import error_function
 
 
 def error_gradient(h_rel: np.ndarray, delta: float, e: np.ndarray, k_p: float, k: np.ndarray) -> np.ndarray:

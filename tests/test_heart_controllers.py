@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from baselines import se3
+from surg_envs.geometry import se3
 from baselines.heart_motion_estimation import PeriodicBasis, RecursiveMotionEstimator, fit_batch
 from baselines.heart_sync_controller import (
     SynchronizingController,

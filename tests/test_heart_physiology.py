@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from baselines import se3
+from surg_envs.geometry import se3
 from surg_envs.physiology.ecg import MonitorPhase, detect_r_peaks, synthesize_ecg
 from surg_envs.physiology.heart_motion import HeartMotionModel, cardiac_default, respiratory_default
 from surg_envs.physiology.recordings import kabsch, load_heart_recording

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from baselines import se3
+from surg_envs.geometry import se3
 
 
 @pytest.fixture

@@ -8,8 +8,8 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from baselines import se3
-from baselines.heart_sync_controller import error_terms
+from surg_envs.geometry import se3
+from surg_envs.tasks.heart_pose_cost import error_terms
 from surg_envs.mujoco_env import MujocoTaskEnv
 from surg_envs.physiology.ecg import DEFAULT_FS, MonitorPhase, detect_r_peaks, synthesize_ecg
 from surg_envs.physiology.heart_motion import HeartMotionModel, PeriodicComponent, respiratory_default
@@ -42,11 +42,6 @@ N_OBS = 36
 PRIVILEGED_LAYOUT = {"true_heart_pos": slice(36, 39), "true_heart_quat": slice(39, 43),
                      "true_heart_twist": slice(43, 49), "true_heart_twist_dot": slice(49, 55)}
 FD_STEP = 1e-4  # s, central differences of the true heart motion (privileged twist and acceleration)
-
-
-def rot_z(angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 class BeatingHeartEnv(MujocoTaskEnv):
@@ -351,7 +346,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
                 angle += 90.0 * DEG
             if t >= 14.0 - 1e-9:
                 delta = self.delta_after_fig4
-        return delta, rot_z(angle)
+        return delta, se3.rot_z(angle)
 
     # ------------------------------------------------------------------- API
     def reset(self, *, seed: int | None = None, options: dict | None = None):

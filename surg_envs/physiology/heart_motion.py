@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baselines import se3
+from surg_envs.geometry import se3
 
 DEG = np.pi / 180.0
 
@@ -114,5 +114,4 @@ class HeartMotionModel:
     def pose(self, phi_d, phi_h, beat_scale=1.0) -> tuple[np.ndarray, np.ndarray]:
         """``(q, p)`` of ``H_h^0``: ``q = q_d * q_h``, ``p = p_d + R_d p_h`` (Eq. 7)."""
         (q_d, p_d), (q_h, p_h) = self.components(phi_d, phi_h, beat_scale)
-        r_d = se3.quat_to_mat(q_d)
-        return se3.quat_mul(q_d, q_h), p_d + np.einsum("...ij,...j->...i", r_d, p_h)
+        return se3.compose_pose(q_d, p_d, q_h, p_h)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baselines import se3
+from surg_envs.geometry import se3
 
 MAX_PLAUSIBLE_M = 2.0  # positions beyond 2 m from the origin are not metres (mm given by mistake?)
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines import se3
+from surg_envs.geometry import se3
 from baselines.heart_motion_estimation import fit_batch
 from surg_envs.evaluation import machine_info, package_versions
 from surg_envs.physiology.heart_motion import PeriodicComponent
@@ -45,8 +45,7 @@ def truth(t: np.ndarray):
     phi_d, phi_h = (t / T_D) % 1.0, (t / T_H) % 1.0
     q_d, p_d = resp.pose(phi_d)
     q_h, p_h = card.pose(phi_h)
-    q = se3.quat_mul(q_d, q_h)
-    p = p_d + np.einsum("nij,nj->ni", se3.quat_to_mat(q_d), p_h)
+    q, p = se3.compose_pose(q_d, p_d, q_h, p_h)
     return phi_d, phi_h, (q_d, p_d), (q_h, p_h), (q, p)
 
 

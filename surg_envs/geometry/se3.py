@@ -232,3 +232,37 @@ def quat_angular_velocity(q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
 def quat_angular_acceleration(q: np.ndarray, q_ddot: np.ndarray) -> np.ndarray:
     """``omega_dot = 2 vec(q_ddot * conj(q))`` (the ``q_dot * conj(q_dot)`` term is a scalar for unit q)."""
     return 2.0 * quat_mul(q_ddot, quat_conj(q))[..., 1:]
+
+
+def rot_z(angle: float) -> np.ndarray:
+    """Rotation matrix about z by ``angle`` (rad)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def compose_pose(q_d: np.ndarray, p_d: np.ndarray, q_h: np.ndarray, p_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Duindam & Sastry, Eq. 7: the group product ``H_h^0 = H_d^0 H_h^d`` of two poses given as (quaternion,
+    position): ``q = q_d * q_h``, ``p = p_d + R(q_d) p_h`` (batched over leading dimensions)."""
+    return quat_mul(q_d, q_h), p_d + np.einsum("...ij,...j->...i", quat_to_mat(q_d), p_h)
+
+
+# --- left/right multiplication matrices of the Hamilton product: q * p = quat_left(q) p = quat_right(p) q -----
+def quat_left(q: np.ndarray) -> np.ndarray:
+    """The 4x4 matrix ``L(q)`` with ``quat_mul(q, p) = L(q) p`` (batched)."""
+    w, x, y, z = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, -z, y], -1),
+                     np.stack([y, z, w, -x], -1), np.stack([z, -y, x, w], -1)], -2)
+
+
+def quat_right(p: np.ndarray) -> np.ndarray:
+    """The 4x4 matrix ``R(p)`` with ``quat_mul(q, p) = R(p) q`` (batched)."""
+    w, x, y, z = np.moveaxis(np.asarray(p, dtype=float), -1, 0)
+    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, z, -y], -1),
+                     np.stack([y, -z, w, x], -1), np.stack([z, y, -x, w], -1)], -2)
+
+
+def quat_hemisphere(quats: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Flip quaternions ``(n, 4)`` to the hemisphere of ``ref`` (q and -q are the same rotation)."""
+    s = np.sign(quats @ ref)
+    s[s == 0] = 1.0
+    return quats * s[:, None]
