@@ -17,6 +17,7 @@ import numpy as np
 
 from baselines.depth_estimation import AdaptiveDepth, ConstantDepth, LeastSquaresDepth
 from baselines.policy import Policy
+from surg_envs.geometry.trocar_kinematics import tip_twist_from_trocar_twist
 
 TROCAR_ENVS = ("SurgEnvs/TrocarTeleop-v0",)
 # apparent damping: 1 mm/s of lateral motion per newton (domain notes: consistent with the paper's +-5 N
@@ -67,9 +68,10 @@ class HybridForceMotionPolicy(Policy):
         d_hat = self.estimator.update(f[:2], obs[self._t][:2], w_star)
         # r_p* = (k f_x, k f_y, W*) and r_c* = M(d_hat) r_p* (Eqs. 3 and 5)
         tw = self._twist
-        tw[0] = self.k * f[0] + d_hat * w_star[2]
-        tw[1] = self.k * f[1] - d_hat * w_star[1]
+        tw[0] = self.k * f[0]
+        tw[1] = self.k * f[1]
         tw[2:] = w_star
+        tip_twist_from_trocar_twist(tw, d_hat, out=tw)
         self._estimates = self.estimator.estimates()
         return np.clip(tw * self._inv_scale, -1.0, 1.0).astype(np.float32)
 

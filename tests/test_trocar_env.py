@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from surg_envs.envs.trocar_teleop import OBS_LAYOUT, TrocarTeleopEnv
+from surg_envs.geometry.trocar_kinematics import tip_twist_from_command
 
 ENV_ID = "SurgEnvs/TrocarTeleop-v0"
 QUIET = dict(ft_force_noise_std=0.0, ft_torque_noise_std=0.0)
@@ -12,8 +13,8 @@ QUIET = dict(ft_force_noise_std=0.0, ft_torque_noise_std=0.0)
 
 def pivot_rotation_action(env, pivot_distance, omega=0.05):
     """Tip twist of a pure rotation omega about y_c whose pivot lies ``pivot_distance`` behind the tip."""
-    twist = np.array([pivot_distance * omega, 0.0, 0.0, 0.0, omega, 0.0])
-    return (twist / env.unwrapped._twist_scale).astype(np.float32)
+    twist = tip_twist_from_command(np.array([0.0, 0.0, omega, 0.0]), pivot_distance)
+    return (twist / np.asarray(env.unwrapped.policy_params()["twist_scale"])).astype(np.float32)
 
 
 def run(env, action, steps):

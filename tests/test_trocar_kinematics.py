@@ -74,3 +74,19 @@ def test_functions_do_not_modify_inputs_and_check_shapes():
         tk.trocar_twist_from_command(np.zeros(3))
     with pytest.raises(ValueError, match="shape"):
         tk.tip_twist_from_trocar_twist(np.zeros(4), 0.1)
+
+
+def test_allocation_free_form_matches_and_writes_in_place():
+    from surg_envs.geometry.trocar_kinematics import tip_twist_from_trocar_twist
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        r, d = rng.normal(size=6), rng.uniform(0.0, 0.4)
+        want = tip_twist_from_trocar_twist(r, d)
+        buf = r.copy()
+        out = tip_twist_from_trocar_twist(buf, d, out=buf)
+        assert out is buf
+        np.testing.assert_array_equal(buf, want)
+        other = np.zeros(6)
+        tip_twist_from_trocar_twist(r, d, out=other)
+        np.testing.assert_array_equal(other, want)

@@ -65,11 +65,19 @@ def trocar_twist_from_command(w_dot: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0, 0.0], w_dot])
 
 
-def tip_twist_from_trocar_twist(r_dot_p: np.ndarray, d: float) -> np.ndarray:
-    """Eq. 3: ``r_dot_c = M(d) r_dot_p`` (reference point moved from ``P`` to the tip ``O_c``)."""
-    r = np.array(r_dot_p, dtype=float)
-    if r.shape != (6,):
-        raise ValueError(f"r_dot_p must have shape (6,), got {r.shape}")
+def tip_twist_from_trocar_twist(r_dot_p: np.ndarray, d: float, out: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 3: ``r_dot_c = M(d) r_dot_p`` (reference point moved from ``P`` to the tip ``O_c``).
+
+    With ``out`` (a float 6-vector, which may be ``r_dot_p`` itself) the result is written there without
+    allocating or checking: the form for a controller's hot path."""
+    if out is None:
+        r = np.array(r_dot_p, dtype=float)
+        if r.shape != (6,):
+            raise ValueError(f"r_dot_p must have shape (6,), got {r.shape}")
+    else:
+        r = out
+        if out is not r_dot_p:
+            r[:] = r_dot_p
     r[0] += d * r[4]
     r[1] -= d * r[3]
     return r
