@@ -13,38 +13,26 @@ import numpy as np
 
 from agents.train import learning_curve, train
 from agents.zoo_config import ConfigError, load_budget, load_hyperparameters
-from surg_envs.evaluation import aggregate, evaluate, machine_info, package_versions
-from surg_envs.reproductions.outputs import write_outputs
+from baselines import registry
+from surg_envs.evaluation import aggregate, evaluate
+from surg_envs.registration import entry
+from surg_envs.results import machine_info, package_versions
+from surg_envs.results import write_record
 
-KEY_METRICS = {
-    "SurgEnvs/TrocarTeleop": ("episode_return", "max_lateral_force_N", "rms_lateral_force_N", "success",
-                              "command_tracking_rms.omega_x", "command_tracking_rms.omega_y"),
-    "SurgEnvs/BeatingHeart": ("episode_return", "rms_position_error_mm", "max_position_error_mm",
-                              "rms_orientation_error_deg", "episode_length"),
-}
 EVAL_SEED = 10_000  # evaluation episodes use seeds disjoint from training
 
 
 def key_metrics(env_id: str) -> tuple[str, ...]:
-    return KEY_METRICS.get(env_id.rsplit("-v", 1)[0], ("episode_return", "episode_length"))
-
-
-def _reference_policies(env_id: str):
-    from baselines.registry import POLICIES
-
-    return [name for name, cls in sorted(POLICIES.items()) if cls.supports(env_id)]
+    e = entry(env_id)
+    return e.key_metrics if e is not None else ("episode_return", "episode_length")
 
 
 def _evaluate_policy(env_id, name, episodes, progress):
-    from baselines.registry import make_policy
-
-    env_kwargs = {"privileged": True} if name == "heart_perfect" else {}
-
     def factory(env):
-        return make_policy(name, env_id, env.observation_space, env.action_space, env.unwrapped.policy_params())
+        return registry.policy_for(env, name)
 
-    return evaluate(env_id, factory, episodes=episodes, seed=EVAL_SEED, env_kwargs=env_kwargs, policy_name=name,
-                    progress=progress, keep_traces=0)
+    return evaluate(env_id, factory, episodes=episodes, seed=EVAL_SEED, env_kwargs=registry.env_kwargs_for(name, env_id),
+                    policy_name=name, progress=progress, keep_traces=0)
 
 
 def _evaluate_run(env_id, run_dir, episodes, progress):
@@ -66,7 +54,7 @@ def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir
                "envs": {}}
     for env_id in envs:
         entry = {"reference": {}, "agents": {}}
-        for name in _reference_policies(env_id):
+        for name in registry.policies_for_env(env_id):
             log(f"[benchmark] {env_id}: evaluating reference policy {name}")
             t0 = time.perf_counter()
             res = _evaluate_policy(env_id, name, episodes, False)
@@ -93,7 +81,7 @@ def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir
             entry["agents"][algo] = {"timesteps": steps, "runs": runs, "aggregate": _across_seeds(runs, env_id)}
         results["envs"][env_id] = entry
         _plot_curves(env_id, entry, os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png"))
-    paths = write_outputs(out_dir, "results", results, markdown(results))
+    paths = write_record(out_dir, "results", results, markdown(results))
     for env_id in envs:
         paths[f"curve {env_id}"] = os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png")
     return paths

@@ -9,7 +9,7 @@ import numpy as np
 
 from agents.train import RunError, read_run
 from agents.zoo_config import algo_class
-from baselines.policy import Policy
+from surg_envs.policy import Policy
 
 
 class SB3Policy(Policy):

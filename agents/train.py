@@ -30,7 +30,7 @@ class RunError(ValueError):
 
 
 def _versions() -> dict:
-    from surg_envs.evaluation import machine_info, package_versions
+    from surg_envs.results import machine_info, package_versions
 
     return {"versions": package_versions(), "machine": machine_info()}
 

@@ -24,9 +24,8 @@ import numpy as np
 from surg_envs.geometry import se3
 from baselines.heart_motion_estimation import PeriodicBasis, RecursiveMotionEstimator, ridge
 from baselines.heart_sync_controller import SynchronizingController
-from baselines.policy import Policy
+from surg_envs.policy import Policy
 
-HEART_ENVS = ("SurgEnvs/BeatingHeart-v0",)
 PREDICTION_HORIZONS_MS = (0, 20, 100)
 _NAN3 = np.full(3, np.nan)
 
@@ -40,17 +39,14 @@ class HeartSyncPolicy(Policy):
     critically damped at 20 rad/s; the paper's Fig. 4 uses unit gains.
     """
 
-    supported_envs = HEART_ENVS
+    supported_envs = ()  # the heart env rows list these policies
+    requires_env_params = frozenset({"control_dt", "obs_layout", "action_mode", "acceleration_scale"})
+    requires_action_mode = "acceleration"
     _common = {"K1": 10.0, "K2": 40.0, "k_p": 1.0, "k_rot": 1.0, "fd_tau": 0.03}
 
     def __init__(self, observation_space, action_space, env_params=None, **params):
         super().__init__(observation_space, action_space, env_params, **params)
         p = self.env_params
-        missing = {"control_dt", "obs_layout", "action_mode", "acceleration_scale"} - set(p)
-        if missing:
-            raise ValueError(f"policy {self.name!r} needs the heart env's policy_params(); missing {sorted(missing)}")
-        if p["action_mode"] != "acceleration":
-            raise ValueError(f"policy {self.name!r} needs action_mode='acceleration', got {p['action_mode']!r}")
         self.layout = {k: slice(*v) for k, v in p["obs_layout"].items()}
         self.dt = float(p["control_dt"])
         self.inv_scale = 1.0 / np.asarray(p["acceleration_scale"], dtype=float)

@@ -16,10 +16,9 @@ from types import MappingProxyType
 import numpy as np
 
 from baselines.depth_estimation import AdaptiveDepth, ConstantDepth, LeastSquaresDepth
-from baselines.policy import Policy
 from surg_envs.geometry.trocar_kinematics import tip_twist_from_trocar_twist
+from surg_envs.policy import Policy
 
-TROCAR_ENVS = ("SurgEnvs/TrocarTeleop-v0",)
 # apparent damping: 1 mm/s of lateral motion per newton (domain notes: consistent with the paper's +-5 N
 # for a 0.2 m depth error at 1.5 deg/s, Eq. 16 at steady state)
 DEFAULT_K = 1e-3
@@ -28,17 +27,14 @@ DEFAULT_K = 1e-3
 class HybridForceMotionPolicy(Policy):
     """Base of the three hybrid force/motion policies; subclasses choose the depth estimator."""
 
-    supported_envs = TROCAR_ENVS
+    supported_envs = ()  # the trocar env rows list these policies
+    requires_env_params = frozenset({"control_dt", "obs_layout", "twist_scale", "shaft_length", "action_mode"})
+    requires_action_mode = "tip_twist"
     _common = {"k": DEFAULT_K, "d0": 0.15}
 
     def __init__(self, observation_space, action_space, env_params=None, **params):
         super().__init__(observation_space, action_space, env_params, **params)
         p = self.env_params
-        missing = {"control_dt", "obs_layout", "twist_scale", "shaft_length", "action_mode"} - set(p)
-        if missing:
-            raise ValueError(f"policy {self.name!r} needs the trocar env's policy_params(); missing {sorted(missing)}")
-        if p["action_mode"] != "tip_twist":
-            raise ValueError(f"policy {self.name!r} needs action_mode='tip_twist', got {p['action_mode']!r}")
         if not self.params["k"] > 0:
             raise ValueError(f"k must be > 0 (m/(s N)), got {self.params['k']}")
         if not 0.0 <= self.params["d0"] <= p["shaft_length"]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.policy import Policy
+from surg_envs.policy import Policy
 
 
 class ZeroPolicy(Policy):

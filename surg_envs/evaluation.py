@@ -6,37 +6,19 @@ reproducible from its JSON record (env id, env kwargs, policy name and parameter
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import platform
 import sys
 import time
 from collections.abc import Callable, Mapping
 from datetime import datetime, timezone
-from importlib import metadata
 
 import gymnasium as gym
 import numpy as np
 
 from surg_envs.metrics import recorder_for
+from surg_envs.results import machine_info, package_versions, provenance, to_jsonable
 
 SCHEMA_VERSION = 1
-
-
-def package_versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for name in ("surg-envs", "gymnasium", "mujoco", "numpy", "stable-baselines3", "torch"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
-
-
-def machine_info() -> dict[str, str | int]:
-    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count() or 0}
 
 
 def flatten(metrics: Mapping, prefix: str = "") -> dict:
@@ -112,25 +94,20 @@ def evaluate(env_id: str, make_policy: Callable, *, episodes: int = 5, seed: int
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "env_id": env_id,
         "env_kwargs": env_kwargs,
-        "policy": {"name": policy_name, "params": _jsonable(dict(policy_params if policy_params is not None
+        "policy": {"name": policy_name, "params": to_jsonable(dict(policy_params if policy_params is not None
                                                                  else getattr(policy, "params", {})))},
         "seed": seed,
         "episodes": episodes,
         "wall_time_s": time.perf_counter() - t_start,
         "versions": package_versions(),
         "machine": machine_info(),
-        "per_episode": [_jsonable(ep) for ep in per_episode],
+        "provenance": provenance(seeds=[seed + i for i in range(episodes)],
+                                 config={"env_id": env_id, "env_kwargs": env_kwargs, "policy": policy_name}),
+        "per_episode": [to_jsonable(ep) for ep in per_episode],
         "aggregate": aggregate([ep["metrics"] for ep in per_episode]),
     }
     result["traces"] = traces
     return result
-
-
-def write_json(result: Mapping, path: str) -> None:
-    data = {k: v for k, v in result.items() if k != "traces"}
-    with open(path, "w") as fh:
-        json.dump(_jsonable(data), fh, indent=2, allow_nan=False)
-        fh.write("\n")
 
 
 def format_table(result: Mapping) -> str:
@@ -159,19 +136,3 @@ def _fmt(v) -> str:
             return str(v)
         return f"{v:.4g}"
     return str(v)
-
-
-def _jsonable(x):
-    if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.bool_,)):
-        return bool(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(x) else None
-    return x

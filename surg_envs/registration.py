@@ -1,25 +1,60 @@
-"""Registers the suite's environments with Gymnasium under the ``SurgEnvs/`` namespace.
+"""Registers the suite's environments with Gymnasium under the ``SurgEnvs/`` namespace, one row per env id.
 
 Each id carries a version suffix. When an env's behaviour changes, add a new version with the new defaults and
-keep the old entry (and its kwargs) as it is, so results obtained with an old id stay reproducible.
+keep the old entry (and its kwargs) as it is, so results obtained with an old id stay reproducible; the golden
+rollouts in ``tests/data/`` guard that.
+
+A row (:class:`EnvEntry`) holds everything the rest of the suite needs to know about an env: what to build, how to
+score an episode (the metrics recorder), which metrics the benchmark tables show, and which reference policies
+drive it (with the env kwargs a policy needs, e.g. ``heart_perfect``'s ``privileged=True``). Nothing else in the
+suite is keyed by env id strings. Strings, not imports, keep this module import-light.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import gymnasium as gym
 
 NAMESPACE = "SurgEnvs"
+_NONE: Mapping = MappingProxyType({})
 
 
 @dataclass(frozen=True)
 class EnvEntry:
+    """One registered env.
+
+    Attributes:
+        id: ``SurgEnvs/Name-vN``.
+        entry_point: ``module:Class`` of the env.
+        description: one line, shown by ``surg-envs list``.
+        kwargs: default constructor kwargs of this version.
+        recorder: ``module:Class`` of the per-episode metrics recorder (``surg_envs/metrics/``).
+        key_metrics: metric names the benchmark and reproduction tables show, in order.
+        policies: reference policy name -> env kwargs it needs (empty mapping: none). The env-agnostic
+            ``zero`` and ``random`` policies support every env and are not listed.
+        reference_policy: the paper's controller, the row RL agents are compared with.
+    """
+
     id: str
     entry_point: str
     description: str
-    kwargs: dict = field(default_factory=dict)
+    kwargs: Mapping = field(default_factory=lambda: _NONE)
+    recorder: str = "surg_envs.metrics.base:EpisodeRecorder"
+    key_metrics: tuple[str, ...] = ("episode_return", "episode_length")
+    policies: Mapping[str, Mapping] = field(default_factory=lambda: _NONE)
+    reference_policy: str | None = None
 
+
+_TROCAR_POLICIES = MappingProxyType({"hybrid_constant": _NONE, "hybrid_ls": _NONE, "hybrid_adaptive": _NONE})
+_TROCAR_METRICS = ("episode_return", "max_lateral_force_N", "rms_lateral_force_N", "success",
+                   "command_tracking_rms.omega_x", "command_tracking_rms.omega_y")
+_HEART_POLICIES = MappingProxyType({"duindam_sastry": _NONE, "heart_feedback": _NONE, "heart_linear_sum": _NONE,
+                                    "heart_perfect": MappingProxyType({"privileged": True})})
+_HEART_METRICS = ("episode_return", "rms_position_error_mm", "max_position_error_mm", "rms_orientation_error_deg",
+                  "episode_length")
 
 ENVS: tuple[EnvEntry, ...] = (
     EnvEntry(
@@ -27,14 +62,23 @@ ENVS: tuple[EnvEntry, ...] = (
         entry_point="surg_envs.envs.trocar_teleop:TrocarTeleopEnv",
         description="Follow a surgeon's 4-DOF command through a compliant trocar while keeping the lateral "
                     "trocar force near zero; penetration depth unknown (Krupa et al.).",
+        recorder="surg_envs.metrics.trocar:TrocarRecorder",
+        key_metrics=_TROCAR_METRICS,
+        policies=_TROCAR_POLICIES,
+        reference_policy="hybrid_ls",
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v0",
         entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
         description="Hold a tool at a fixed pose relative to a heart surface moving with respiration composed "
                     "with heartbeat in SE(3), with ventilator and ECG phase (Duindam & Sastry).",
+        recorder="surg_envs.metrics.heart:HeartRecorder",
+        key_metrics=_HEART_METRICS,
+        policies=_HEART_POLICIES,
+        reference_policy="duindam_sastry",
     ),
 )
+_BY_ID = {e.id: e for e in ENVS}
 
 
 def register_all() -> None:
@@ -49,8 +93,19 @@ def env_ids() -> list[str]:
     return sorted(k for k in gym.registry if k.startswith(NAMESPACE + "/"))
 
 
+def entry(env_id: str) -> EnvEntry | None:
+    """The row of a suite env id, or None for an id that is not ours."""
+    return _BY_ID.get(env_id)
+
+
 def describe(env_id: str) -> str:
-    for entry in ENVS:
-        if entry.id == env_id:
-            return entry.description
-    return ""
+    e = entry(env_id)
+    return e.description if e is not None else ""
+
+
+def load_object(spec: str):
+    """Import ``module:attr`` (the form of the row's string references)."""
+    import importlib
+
+    module, _, attr = spec.partition(":")
+    return getattr(importlib.import_module(module), attr)

@@ -10,7 +10,7 @@ pytest.importorskip("stable_baselines3")
 
 from agents.train import train  # noqa: E402
 from agents.zoo_config import ConfigError, load_hyperparameters  # noqa: E402
-from surg_envs.cli import main  # noqa: E402
+from surg_envs.app.cli import main  # noqa: E402
 from surg_envs.evaluation import evaluate  # noqa: E402
 
 ENV_ID = "SurgEnvs/TrocarTeleop-v0"

@@ -2,7 +2,7 @@
 
 import json
 
-from surg_envs.cli import main
+from surg_envs.app.cli import main
 from surg_envs.registration import env_ids
 
 

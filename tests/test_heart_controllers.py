@@ -15,10 +15,10 @@ from baselines.heart_sync_controller import (
     error_gradient_rate_matrix,
 )
 from baselines.registry import make_policy
-from surg_envs.cli import main
+from surg_envs.app.cli import main
 from surg_envs.evaluation import evaluate
 from surg_envs.physiology.heart_motion import HeartMotionModel
-from surg_envs.reproductions import duindam_fig3, duindam_fig4
+from surg_envs.app.reproductions import duindam_fig3, duindam_fig4
 
 ENV_ID = "SurgEnvs/BeatingHeart-v0"
 

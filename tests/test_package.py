@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from surg_envs.cli import main
+from surg_envs.app.cli import main
 
 
 def _python(code: str) -> subprocess.CompletedProcess:

@@ -8,9 +8,9 @@ import pytest
 
 from baselines.depth_estimation import AdaptiveDepth, LeastSquaresDepth
 from baselines.registry import make_policy
-from surg_envs.cli import main
+from surg_envs.app.cli import main
 from surg_envs.configs import load_config
-from surg_envs.reproductions import krupa_fig3
+from surg_envs.app.reproductions import krupa_fig3
 
 ENV_ID = "SurgEnvs/TrocarTeleop-v0"
 DT = 0.01

@@ -18,7 +18,9 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from surg_envs.evaluation import _jsonable, machine_info, package_versions
+from baselines import registry
+from baselines.heart_motion_estimation import RecursiveMotionEstimator, fit_batch
+from surg_envs.results import machine_info, package_versions, write_json
 from surg_envs.registration import env_ids
 
 TARGETS = {"steps_per_s": 5000.0, "sim_s_per_wall_s": 100.0, "overhead_factor": 1.5, "fps_84": 200.0,
@@ -111,20 +113,11 @@ def policy_act_us(env_id: str, n: int) -> dict[str, dict[str, float]]:
     """Per-call cost of ``act()`` for every registered policy that supports ``env_id``, in steady state: the
     policy first runs ``warmup`` steps in the env (estimators warm up and start refitting), then ``act()`` is
     timed on the following observations, its own internal updates included (refits too)."""
-    from baselines.registry import POLICIES, make_policy
-
     warmup = 800
     out = {}
-    for name, cls in sorted(POLICIES.items()):
-        if not cls.supports(env_id) or "*" in cls.supported_envs:
-            continue
-        env = gym.make(env_id)
-        try:
-            pol = make_policy(name, env_id, env.observation_space, env.action_space, env.unwrapped.policy_params())
-        except ValueError:  # e.g. a comparator that needs the privileged observation
-            env.close()
-            env = gym.make(env_id, privileged=True)
-            pol = make_policy(name, env_id, env.observation_space, env.action_space, env.unwrapped.policy_params())
+    for name in registry.reference_policies(env_id):
+        env = gym.make(env_id, **registry.env_kwargs_for(name, env_id))
+        pol = registry.policy_for(env, name)
         obs, _ = env.reset(seed=0)
         pol.reset(seed=0)
         times = []
@@ -150,7 +143,6 @@ def policy_act_us(env_id: str, n: int) -> dict[str, dict[str, float]]:
 def estimator_costs(quick: bool = False) -> dict:
     """Duindam & Sastry estimator: batch fit of a 6 s window at 500 Hz sensing (real time means under 6 s),
     recursive update per sample and solve from the sums, for both bases."""
-    from baselines.heart_motion_estimation import RecursiveMotionEstimator, fit_batch
     from surg_envs.physiology.heart_motion import HeartMotionModel
 
     window, fs = (2.0, 100.0) if quick else (6.0, 500.0)
@@ -279,12 +271,9 @@ def markdown(results: dict) -> str:
 
 
 def write(results: dict, json_path: str | None, md_path: str | None) -> None:
-    for path, text in ((json_path, None), (md_path, markdown(results))):
-        if not path:
-            continue
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        with open(path, "w") as fh:
-            if text is None:
-                json.dump(_jsonable(results), fh, indent=2)
-            else:
-                fh.write(text + "\n")
+    if json_path:
+        write_json(json_path, results)
+    if md_path:
+        os.makedirs(os.path.dirname(os.path.abspath(md_path)), exist_ok=True)
+        with open(md_path, "w") as fh:
+            fh.write(markdown(results) + "\n")

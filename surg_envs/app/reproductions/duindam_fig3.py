@@ -15,9 +15,9 @@ import numpy as np
 
 from surg_envs.geometry import se3
 from baselines.heart_motion_estimation import fit_batch
-from surg_envs.evaluation import machine_info, package_versions
+from surg_envs.results import machine_info, package_versions
 from surg_envs.physiology.heart_motion import PeriodicComponent
-from surg_envs.reproductions.outputs import write_outputs
+from surg_envs.results import write_record
 
 T_D, T_H = 4.0, 1.1
 FS = 500.0
@@ -131,7 +131,7 @@ def plot(result, path: str, basis: str = "triangular") -> None:
 
 def write(result, out_dir: str) -> dict[str, str]:
     record = {k: result[k] for k in ("errors", "versions", "machine", "seed")}
-    return write_outputs(out_dir, "duindam_fig3", record, markdown_table(result), lambda path: plot(result, path))
+    return write_record(out_dir, "duindam_fig3", record, markdown_table(result), lambda path: plot(result, path))
 
 
 def run_cli(episodes: int = 1, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from surg_envs.evaluation import evaluate, machine_info, package_versions
-from surg_envs.reproductions.outputs import write_outputs
+from baselines import registry
+from surg_envs.evaluation import evaluate
+from surg_envs.results import machine_info, package_versions
+from surg_envs.results import write_record
 
 ENV_ID = "SurgEnvs/BeatingHeart-v0"
 POLICIES = ("duindam_sastry", "heart_linear_sum", "heart_feedback", "heart_perfect")
@@ -25,16 +27,13 @@ STEADY_S = 6.0
 
 
 def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:
-    from baselines.registry import make_policy
-
     rows = []
     for cond, kw in CONDITIONS.items():
         for name in POLICIES:
-            env_kwargs = dict(kw, privileged=True) if name == "heart_perfect" else dict(kw)
+            env_kwargs = {**kw, **registry.env_kwargs_for(name, ENV_ID)}
 
             def factory(env, name=name):
-                return make_policy(name, ENV_ID, env.observation_space, env.action_space,
-                                   env.unwrapped.policy_params())
+                return registry.policy_for(env, name)
 
             res = evaluate(ENV_ID, factory, episodes=episodes, seed=seed, env_kwargs=env_kwargs, policy_name=name,
                            progress=progress, keep_traces=episodes)
@@ -69,4 +68,4 @@ def markdown_table(result) -> str:
 
 
 def write(result, out_dir: str) -> dict[str, str]:
-    return write_outputs(out_dir, "heart_comparison", result, markdown_table(result))
+    return write_record(out_dir, "heart_comparison", result, markdown_table(result))

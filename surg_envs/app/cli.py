@@ -1,4 +1,5 @@
-"""The ``surg-envs`` command: ``list``, ``rollout`` (more subcommands are added by later modules)."""
+"""The ``surg-envs`` command: ``list``, ``rollout``, ``evaluate``, ``reproduce``, ``bench``, ``train`` and
+``benchmark`` (``surg-envs COMMAND --help`` for each). User errors are one line on stderr with exit status 2."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 import surg_envs
+from baselines import registry
 from surg_envs.registration import describe, env_ids
 
 
@@ -48,21 +50,16 @@ def make_env(env_id: str, env_kwargs: dict):
 
 
 def build_policy(name: str, env_id: str, env, policy_kwargs: dict):
-    from baselines.registry import make_policy
-
-    params = env.unwrapped.policy_params() if hasattr(env.unwrapped, "policy_params") else {}
     try:
-        return make_policy(name, env_id, env.observation_space, env.action_space, params, **policy_kwargs)
+        return registry.policy_for(env, name, **policy_kwargs)
     except ValueError as e:
         raise CLIError(str(e)) from None
 
 
 def cmd_list(args) -> int:
     if args.policies:
-        from baselines.registry import POLICIES
-
-        for name, cls in sorted(POLICIES.items()):
-            envs = ", ".join(cls.supported_envs) if "*" not in cls.supported_envs else "any env"
+        for name, cls in sorted(registry.POLICIES.items()):
+            envs = "any env" if "*" in cls.supported_envs else ", ".join(registry.supported_envs(name))
             doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
             print(f"{name:24s} {envs}\n{'':24s} {doc}")
         return 0
@@ -74,8 +71,6 @@ def cmd_list(args) -> int:
 def policy_factory(name: str, env_id: str, policy_kwargs: dict):
     """A callable ``env -> policy`` for a policy name (or ``sb3:DIR`` for a trained agent); checks the name
     and env support up front."""
-    from baselines.registry import policy_class
-
     if name.startswith("sb3:"):
         run_dir = name[4:]
         require_rl("--policy sb3:DIR")
@@ -96,11 +91,11 @@ def policy_factory(name: str, env_id: str, policy_kwargs: dict):
         return make_sb3
 
     try:
-        cls = policy_class(name)
+        registry.policy_class(name)
+        if not registry.supports(name, env_id):
+            registry.make_policy(name, env_id, None, None)  # raises the one-line "does not support" error
     except ValueError as e:
         raise CLIError(str(e)) from None
-    if not cls.supports(env_id):
-        raise CLIError(f"policy {name!r} does not support {env_id}; it supports: {', '.join(cls.supported_envs)}")
     return lambda env: build_policy(name, env_id, env, policy_kwargs)
 
 
@@ -126,14 +121,17 @@ def resolve_run_args(args) -> tuple[str, str, dict, dict]:
 
 
 def cmd_evaluate(args) -> int:
-    from surg_envs.evaluation import evaluate, format_table, write_json
+    from surg_envs.evaluation import evaluate, format_table
     from surg_envs.metrics import recorder_for
+    from surg_envs.results import write_json
 
     env_id, policy, env_kwargs, policy_kwargs = resolve_run_args(args)
     if args.episodes < 1:
         raise CLIError(f"--episodes must be a positive integer, got {args.episodes}")
     require_envs(env_id)
     factory = policy_factory(policy, env_id, policy_kwargs)
+    if not policy.startswith("sb3:"):
+        env_kwargs = {**registry.env_kwargs_for(policy, env_id), **env_kwargs}
     try:
         result = evaluate(env_id, factory, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
                           policy_name=policy, progress=not args.quiet)
@@ -143,7 +141,7 @@ def cmd_evaluate(args) -> int:
         raise CLIError(str(e)) from None
     print(format_table(result))
     if args.json:
-        write_json(result, args.json)
+        write_json(args.json, result)
         print(f"wrote {args.json}")
     if args.plot:
         recorder_for(env_id).plot(result["traces"][0], args.plot, f"{env_id} - {policy} (seed {args.seed})")
@@ -154,7 +152,7 @@ def cmd_evaluate(args) -> int:
 def cmd_reproduce(args) -> int:
     import importlib
 
-    from surg_envs.reproductions import REPRODUCTIONS
+    from surg_envs.app.reproductions import REPRODUCTIONS
 
     if args.name not in REPRODUCTIONS:
         raise CLIError(f"unknown reproduction {args.name!r}; available: {', '.join(sorted(REPRODUCTIONS))}")
@@ -170,7 +168,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from surg_envs import benchmark
+    from surg_envs.app import bench as benchmark
 
     envs = args.envs or None
     require_envs(*(envs or []))

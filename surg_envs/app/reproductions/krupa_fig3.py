@@ -17,8 +17,10 @@ from collections.abc import Mapping
 import numpy as np
 
 from surg_envs.configs import load_config
-from surg_envs.evaluation import evaluate, machine_info, package_versions
-from surg_envs.reproductions.outputs import write_outputs
+from surg_envs.evaluation import evaluate
+from baselines.registry import policy_for
+from surg_envs.results import machine_info, package_versions
+from surg_envs.results import write_record
 
 SCENARIOS = ("trocar/krupa_fig3_scenario1", "trocar/krupa_fig3_scenario2")
 FIGURE_STRATEGIES = ("constant", "least squares", "adaptive")
@@ -50,11 +52,8 @@ def robustness_conditions() -> dict[str, dict]:
 
 
 def _run(env_id, env_kwargs, policy, policy_kwargs, episodes, seed, progress):
-    from baselines.registry import make_policy
-
     def factory(env):
-        return make_policy(policy, env_id, env.observation_space, env.action_space, env.unwrapped.policy_params(),
-                           **policy_kwargs)
+        return policy_for(env, policy, **policy_kwargs)
 
     return evaluate(env_id, factory, episodes=episodes, seed=seed, env_kwargs=env_kwargs, policy_name=policy,
                     policy_params=policy_kwargs, progress=progress)
@@ -161,7 +160,7 @@ def plot(result: Mapping, path: str) -> None:
 
 def write(result: Mapping, out_dir: str) -> dict[str, str]:
     record = {k: v for k, v in result.items() if k != "traces"}
-    return write_outputs(out_dir, "krupa_fig3", record, markdown_table(result), lambda path: plot(result, path))
+    return write_record(out_dir, "krupa_fig3", record, markdown_table(result), lambda path: plot(result, path))
 
 
 def final_depth_errors(tr: Mapping) -> float:

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from surg_envs.evaluation import machine_info, package_versions
-from surg_envs.reproductions.outputs import write_outputs
+from baselines.registry import policy_for
+from surg_envs.results import machine_info, package_versions
+from surg_envs.results import write_record
 
 ENV_KWARGS = dict(reference_schedule="fig4", horizon_s=21.0, privileged=True, control_freq=1000.0, physics_dt=0.001,
                   delta=0.02, delta_after_fig4=0.01, initial_offset_m=0.01, initial_offset_deg=30.0,
@@ -27,8 +28,6 @@ def run(seed: int = 0, snapshots: bool = True, horizon_s: float | None = None, c
         size: int = 160) -> dict:
     import gymnasium as gym
 
-    from baselines.registry import make_policy
-
     kwargs = dict(ENV_KWARGS)
     if horizon_s is not None:
         kwargs["horizon_s"] = horizon_s
@@ -36,8 +35,7 @@ def run(seed: int = 0, snapshots: bool = True, horizon_s: float | None = None, c
         kwargs["control_freq"] = control_freq
     render = dict(render_mode="rgb_array", camera="tool_view", width=size, height=size) if snapshots else {}
     env = gym.make("SurgEnvs/BeatingHeart-v0", **kwargs, **render)
-    pol = make_policy("heart_perfect", "SurgEnvs/BeatingHeart-v0", env.observation_space, env.action_space,
-                      env.unwrapped.policy_params(), **POLICY_KWARGS)
+    pol = policy_for(env, "heart_perfect", **POLICY_KWARGS)
     obs, info = env.reset(seed=seed)
     pol.reset(seed=seed)
     t, v, j, pos, rot, changes, shots = [], [], [], [], [], [], {}
@@ -139,7 +137,7 @@ def plot(result, path: str) -> None:
 def write(result, out_dir: str) -> dict[str, str]:
     record = {**summary(result), **{k: result[k] for k in ("env_kwargs", "policy_kwargs", "versions", "machine",
                                                             "seed")}}
-    return write_outputs(out_dir, "duindam_fig4", record, markdown_table(result), lambda path: plot(result, path))
+    return write_record(out_dir, "duindam_fig4", record, markdown_table(result), lambda path: plot(result, path))
 
 
 def run_cli(episodes: int = 1, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:
