@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from baselines.heart_sync import DuindamSastryPolicy, HeartFeedbackPolicy, HeartPerfectPolicy, LinearSumPolicy
-from baselines.hybrid_force_motion import HybridAdaptivePolicy, HybridConstantPolicy, HybridLeastSquaresPolicy
+from baselines.heart.policies import DuindamSastryPolicy, HeartFeedbackPolicy, HeartPerfectPolicy, LinearSumPolicy
+from baselines.trocar.hybrid_force_motion import HybridAdaptivePolicy, HybridConstantPolicy, HybridLeastSquaresPolicy
 from baselines.simple import RandomPolicy, ZeroPolicy
 from surg_envs.policy import Policy
 from surg_envs.registration import ENVS, entry

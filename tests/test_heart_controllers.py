@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from surg_envs.geometry import se3
-from baselines.heart_motion_estimation import PeriodicBasis, RecursiveMotionEstimator, fit_batch
-from baselines.heart_sync_controller import (
+from baselines.heart.motion_estimation import PeriodicBasis, RecursiveMotionEstimator, fit_batch
+from baselines.heart.sync_controller import (
     SynchronizingController,
     error_function,
     error_gradient,

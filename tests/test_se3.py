@@ -1,4 +1,4 @@
-"""SE(3) helpers (baselines/se3.py): conventions of Duindam & Sastry, Sec. II."""
+"""SE(3) helpers (surg_envs/geometry/se3.py): conventions of Duindam & Sastry, Sec. II."""
 
 import numpy as np
 import pytest

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from baselines.depth_estimation import AdaptiveDepth, LeastSquaresDepth
+from baselines.trocar.depth_estimation import AdaptiveDepth, LeastSquaresDepth
 from baselines.registry import make_policy
 from surg_envs.app.cli import main
 from surg_envs.configs import load_config

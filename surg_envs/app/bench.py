@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from baselines import registry
-from baselines.heart_motion_estimation import RecursiveMotionEstimator, fit_batch
+from baselines.heart.motion_estimation import RecursiveMotionEstimator, fit_batch
 from surg_envs.results import machine_info, package_versions, write_json
 from surg_envs.registration import env_ids
 

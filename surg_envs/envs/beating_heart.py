@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from surg_envs.geometry import se3
 from surg_envs.tasks.heart_pose_cost import error_terms
-from surg_envs.mujoco_env import MujocoTaskEnv
+from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.physiology.ecg import DEFAULT_FS, MonitorPhase, detect_r_peaks, synthesize_ecg
 from surg_envs.physiology.heart_motion import HeartMotionModel, PeriodicComponent, respiratory_default
 from surg_envs.physiology.recordings import (

@@ -8,9 +8,9 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from surg_envs.ft_sensor import FTSensorModel
+from surg_envs.sensors.ft_sensor import FTSensorModel
 from surg_envs.models.trocar import SHAFT_LENGTH, TrocarPhysics
-from surg_envs.mujoco_env import MujocoTaskEnv
+from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.tasks.surgeon_commands import PROFILES, SurgeonCommand
 from surg_envs.validation import (

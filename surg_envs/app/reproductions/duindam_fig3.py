@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from surg_envs.geometry import se3
-from baselines.heart_motion_estimation import fit_batch
+from baselines.heart.motion_estimation import fit_batch
 from surg_envs.results import machine_info, package_versions
 from surg_envs.physiology.heart_motion import PeriodicComponent
 from surg_envs.results import write_record

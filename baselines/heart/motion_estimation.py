@@ -7,7 +7,7 @@ triangular windows per component (the paper's Fig. 3); periodic cubic B-splines 
 derivative is continuous, the triangular windows' is zero between knots).
 
 Rotation (Eq. 9). We use the paper's simplest metric, ``sum_i w_i |Q_i - Q_d(phi_d,i) * Q_h(phi_h,i)|^2``
-(``*`` the Hamilton product; the paper's ``Q_h o Q_d`` with its Eq. 3 convention, see ``baselines/se3.py``),
+(``*`` the Hamilton product; the paper's ``Q_h o Q_d`` with its Eq. 3 convention, see ``surg_envs/geometry/se3.py``),
 without the unit-norm constraint, normalising afterwards ("more pragmatically ... normalize the result
 afterwards", Sec. III-B). The product is bilinear in (a, b), so it is minimised by alternating least squares:
 with b fixed the problem is linear in a and vice versa, each half-step exact. Why this variant: every half-step is

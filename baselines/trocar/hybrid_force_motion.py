@@ -15,7 +15,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from baselines.depth_estimation import AdaptiveDepth, ConstantDepth, LeastSquaresDepth
+from baselines.trocar.depth_estimation import AdaptiveDepth, ConstantDepth, LeastSquaresDepth
 from surg_envs.geometry.trocar_kinematics import tip_twist_from_trocar_twist
 from surg_envs.policy import Policy
 

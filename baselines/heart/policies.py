@@ -1,9 +1,9 @@
 """Beating-heart synchronisation policies: Duindam & Sastry's estimator + controller, and comparators.
 
-All four drive the same explicit controller (Eq. 16, ``baselines/heart_sync_controller.py``) and differ only in
+All four drive the same explicit controller (Eq. 16, ``baselines/heart/sync_controller.py``) and differ only in
 where the heart's pose ``H_h^0``, twist ``T_h^{0,0}`` and its derivative come from:
 
-* ``duindam_sastry``: the SE(3) quasi-periodic estimator (``baselines/heart_motion_estimation.py``), refitted
+* ``duindam_sastry``: the SE(3) quasi-periodic estimator (``baselines/heart/motion_estimation.py``), refitted
   recursively from the measured poses and the ventilator/ECG phases, predicted analytically;
 * ``heart_feedback``: the current measured pose and a filtered finite-difference velocity, no prediction and no
   acceleration feed-forward;
@@ -22,8 +22,8 @@ from types import MappingProxyType
 import numpy as np
 
 from surg_envs.geometry import se3
-from baselines.heart_motion_estimation import PeriodicBasis, RecursiveMotionEstimator, ridge
-from baselines.heart_sync_controller import SynchronizingController
+from baselines.heart.motion_estimation import PeriodicBasis, RecursiveMotionEstimator, ridge
+from baselines.heart.sync_controller import SynchronizingController
 from surg_envs.policy import Policy
 
 PREDICTION_HORIZONS_MS = (0, 20, 100)
