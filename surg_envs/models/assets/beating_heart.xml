@@ -13,9 +13,8 @@
   <option timestep="0.002" integrator="implicitfast" gravity="0 0 0"/>
   <size memory="1M"/>
 
+  <include file="common/visual.xml"/>
   <visual>
-    <global offwidth="640" offheight="480"/>
-    <quality shadowsize="0"/>
     <headlight ambient="0.45 0.45 0.45" diffuse="0.55 0.55 0.55" specular="0.1 0.1 0.1"/>
   </visual>
 
