@@ -24,6 +24,14 @@ def test_rollout_matches_golden(env_id, name, seed):
         prefix = f"{name}/{seed}/"
         expected = {k[len(prefix):]: data[k] for k in data.files if k.startswith(prefix)}
     got = rollout(env_id, name, seed)
-    assert sorted(got) == sorted(expected), "the set of recorded info keys changed"
+    missing = sorted(set(expected) - set(got))
+    assert not missing, f"recorded entries disappeared: {missing}"
     for key, want in expected.items():
-        np.testing.assert_array_equal(got[key], want, err_msg=f"{env_id} {name} seed {seed}: {key} changed")
+        have = got[key]
+        if key.startswith("info."):
+            # an info key may be added later (e.g. at reset, where it was absent, recorded as NaN): compare
+            # where it was recorded
+            recorded = ~np.isnan(want)
+            assert have.shape == want.shape, f"{env_id} {name} seed {seed}: {key} has another length"
+            have, want = have[recorded], want[recorded]
+        np.testing.assert_array_equal(have, want, err_msg=f"{env_id} {name} seed {seed}: {key} changed")

@@ -89,15 +89,15 @@ def test_supplied_ecg_with_an_irregular_beat_moves_the_heartbeat(make):
     _, info = env.reset(seed=0)
     assert info["phase_source"]["cardiac"] == "ecg_supplied"
     u = env.unwrapped
-    beats = u.beats.starts
+    beats = u.signals.beats.starts
     assert np.min(np.abs(beats - 9.6)) < 0.004 and np.min(np.abs(beats - 10.0)) > 0.3
     # the true cardiac phase restarts at the premature beat (a regular rhythm would be at 0.6 of its cycle)
-    assert u.true_phases(9.59)[1] > 0.95 and u.true_phases(9.61)[1] < 0.02
+    assert u.signals.true_phases(9.59)[1] > 0.95 and u.signals.true_phases(9.61)[1] < 0.02
     # and so does the phase the monitor derives causally from the supplied ECG
-    assert u.monitor.phase(9.62) < 0.03
+    assert u.signals.monitor.phase(9.62) < 0.03
     # the heart pose follows: the cardiac component restarts from its phase-0 pose
-    phi_d, phi_h = u.true_phases(9.6 + 0.002)
-    q, p = u.heart_pose(9.6 + 0.002)
+    phi_d, phi_h = u.signals.true_phases(9.6 + 0.002)
+    q, p = u.signals.pose(9.6 + 0.002)
     q_ref, p_ref = u.motion.pose(phi_d, 0.0)
     assert np.linalg.norm(p - p_ref) < 5e-4  # mm-scale displacement elsewhere in the cycle
 
@@ -209,8 +209,8 @@ def test_ideal_tool_follows_the_commanded_spatial_acceleration(make):
     env.reset(seed=0)
     u = env.unwrapped
     a = np.array([0.1, -0.2, 0.05, 0.3, 0.1, -0.2], dtype=np.float32)
-    tw0 = u.tool_twist()
+    tw0 = u.physics.tool_twist()
     for _ in range(10):
         env.step(a)
     expected = tw0 + 10 * u.control_dt * a * u._acc_scale
-    np.testing.assert_allclose(u.tool_twist(), expected, rtol=0.02, atol=1e-3)
+    np.testing.assert_allclose(u.physics.tool_twist(), expected, rtol=0.02, atol=1e-3)

@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from surg_envs.envs.trocar_teleop import OBS_LAYOUT, TrocarTeleopEnv
+from surg_envs.envs.trocar_teleop import TrocarTeleopEnv
 from surg_envs.geometry.trocar_kinematics import tip_twist_from_command
 
 ENV_ID = "SurgEnvs/TrocarTeleop-v0"
@@ -73,12 +73,12 @@ def test_wall_behaves_like_eq15_and_torque_force_ratio_is_l_minus_d(make):
 def test_tool_weight_is_compensated_or_left_in(make):
     env = make(ENV_ID, depth=0.1, **QUIET)
     obs, _ = env.reset(seed=0)
-    assert abs(obs[OBS_LAYOUT["ft_force"]][2]) < 0.05
+    assert abs(obs[env.unwrapped.layout.slices["ft_force"]][2]) < 0.05
     env_raw = make(ENV_ID, depth=0.1, ft_gravity_compensation=False, **QUIET)
     obs_raw, _ = env_raw.reset(seed=0)
     weight = env_raw.unwrapped.physics.tool_mass * 9.81
     # z_s points down at home: left in, the weight reads as a load along +z_s
-    assert obs_raw[OBS_LAYOUT["ft_force"]][2] == pytest.approx(weight, rel=0.05)
+    assert obs_raw[env.unwrapped.layout.slices["ft_force"]][2] == pytest.approx(weight, rel=0.05)
 
 
 def test_sensor_noise_and_bias_are_applied(make):
@@ -151,7 +151,7 @@ def test_joint_velocity_action_mode_moves_the_joints(make):
     a[5] = 0.01  # slow roll of the last joint: rotation about the shaft, keeps the trocar constraint
     for _ in range(50):
         obs2, _, term, trunc, info = env.step(a)
-    q = OBS_LAYOUT["joint_pos"]
+    q = env.unwrapped.layout.slices["joint_pos"]
     assert obs2[q][5] - obs[q][5] == pytest.approx(0.01 * 3.0 * 0.5, rel=0.1)
     assert info["lateral_force_N"] < 0.2
 

@@ -1,9 +1,13 @@
 """A thin MuJoCo base for the suite's environments.
 
 It owns what every env needs and nothing task-specific: loading the MJCF from package data, stepping the physics
-several substeps per control step with instability detection, headless rendering (shadows and reflections off),
-and pickling/deep-copying (the renderer is dropped and rebuilt lazily). Task logic lives in the subclasses, split
-into small hooks as in Gymnasium's MuJoCo envs.
+several substeps per control step with instability detection, the ``reset``/``step`` skeleton with its shared
+``info`` keys, headless rendering (shadows and reflections off), pickling/deep-copying (the renderer is dropped and
+rebuilt lazily) and the declared ``policy_params()`` contract. Task logic lives in the subclasses, in small hooks
+as in Gymnasium's MuJoCo envs:
+
+``_reset_task(options)`` -> ``_apply_action(a)`` -> physics -> ``_after_physics()`` -> ``_observation()`` ->
+``_info()`` -> ``_termination_reason(info)`` -> ``_reward_terms(info, terminated)`` -> ``_truncation_reason()``.
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from surg_envs.envs.obs_layout import ObsLayout
+from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.validation import check_action, check_choice, check_number
 
 RENDER_MODES = ("rgb_array", "depth_array")
@@ -46,13 +52,20 @@ def substeps_for(control_freq: float, physics_dt: float) -> int:
 
 
 class MujocoTaskEnv(gym.Env):
-    """Base class: model, data, substepping, instability flag, rendering, pickling.
+    """Base class: model, data, substepping, instability flag, the step/reset skeleton, rendering, pickling.
 
-    Subclasses call ``super().__init__(xml_name, ...)`` and implement the Gymnasium API on top of
-    :meth:`_step_physics`, :meth:`render` and the model/data attributes.
+    Subclasses call ``super().__init__(xml_name, ...)``, set ``self.layout`` (an :class:`ObsLayout`),
+    ``self.rewards`` (:class:`RewardTerms`), ``self.horizon_s`` and the spaces, and implement the hooks.
+    Every ``info`` carries ``reward_terms``, ``reward_weights``, ``termination_reason``, ``sim_unstable`` and
+    ``n_clipped_actions``. A step whose physics goes unstable ends the episode (truncated) with the last valid
+    observation, reward 0 and ``termination_reason = "sim_unstable"``.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 100}
+    layout: ObsLayout
+    rewards: RewardTerms
+    horizon_s: float
+    action_mode: str
 
     def __init__(self, xml_name: str, control_freq: float, physics_dt: float, render_mode: str | None = None,
                  width: int = 640, height: int = 480, camera: str | None = None):
@@ -76,6 +89,89 @@ class MujocoTaskEnv(gym.Env):
         self._renderer = None
         self._warning_count = 0
         self._n_clipped = 0
+        self._last_obs = None
+        self._last_info: dict = {}
+
+    # ------------------------------------------------------------ the contract
+    def policy_params(self) -> dict:
+        """Static, public facts a controller may use, and nothing it should estimate: ``control_dt`` (s),
+        ``obs_layout`` (block name -> ``(start, stop)``), ``action_mode``, plus the env's own keys
+        (:meth:`_policy_params`). Controllers (``baselines/``) see only this and the observation."""
+        return {"control_dt": self.control_dt, "obs_layout": self.layout.ranges(), "action_mode": self.action_mode,
+                **self._policy_params()}
+
+    def _policy_params(self) -> dict:
+        return {}
+
+    # -------------------------------------------------------------- skeleton
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._n_clipped = 0
+        self._reset_task(dict(options or {}))
+        obs = self._observation()
+        info = self._info()
+        info.update(reward_terms=self.rewards.zero_terms(), reward_weights=dict(self.rewards.weights),
+                    termination_reason="", n_clipped_actions=self._n_clipped)
+        self._last_obs, self._last_info = obs, info
+        return obs, info
+
+    def step(self, action):
+        self._apply_action(self._clip_action(action))
+        if not self._step_physics():
+            return self._unstable_step()
+        self._after_physics()
+        obs = self._observation()
+        info = self._info()
+        reason = self._termination_reason(info)
+        terminated = bool(reason)
+        terms = self._reward_terms(info, terminated)
+        reward = self.rewards.combine(terms)
+        truncated = False
+        if not terminated:
+            reason = self._truncation_reason()
+            truncated = bool(reason)
+        info.update(reward_terms=terms, reward_weights=dict(self.rewards.weights), termination_reason=reason,
+                    n_clipped_actions=self._n_clipped)
+        self._last_obs, self._last_info = obs, info
+        return obs, reward, terminated, truncated, info
+
+    def _truncation_reason(self) -> str:
+        """``"horizon"`` once ``horizon_s`` of simulated time have passed; subclasses may add reasons."""
+        return "horizon" if self.data.time >= self.horizon_s - 1e-9 else ""
+
+    def _unstable_step(self):
+        """The physics blew up: end the episode with the last valid observation, reward 0 and a flag."""
+        info = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._last_info.items()}
+        info.update(sim_unstable=True, termination_reason="sim_unstable", reward_terms=self.rewards.zero_terms(),
+                    reward_weights=dict(self.rewards.weights), n_clipped_actions=self._n_clipped,
+                    **self._unstable_info())
+        return self._last_obs.copy(), 0.0, False, True, info
+
+    # hooks ----------------------------------------------------------------
+    def _reset_task(self, options: dict) -> None:
+        raise NotImplementedError
+
+    def _apply_action(self, action: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _after_physics(self) -> None:
+        """Update task state from the new physics state (before the observation is read)."""
+
+    def _observation(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _info(self) -> dict:
+        raise NotImplementedError
+
+    def _termination_reason(self, info: dict) -> str:
+        return ""
+
+    def _reward_terms(self, info: dict, terminated: bool) -> dict[str, float]:
+        raise NotImplementedError
+
+    def _unstable_info(self) -> dict:
+        """Entries of the unstable step's ``info`` that differ from the last valid step's."""
+        return {}
 
     # ------------------------------------------------------------------ physics
     def _warnings_total(self) -> int:
@@ -106,11 +202,6 @@ class MujocoTaskEnv(gym.Env):
         if not np.array_equal(clipped, a):
             self._n_clipped += 1
         return clipped
-
-    @staticmethod
-    def _layout_ranges(*layouts: dict) -> dict[str, tuple[int, int]]:
-        """Observation layouts (name -> slice) as JSON-friendly ``(start, stop)`` pairs for ``policy_params``."""
-        return {k: (s.start, s.stop) for layout in layouts for k, s in layout.items()}
 
     # ---------------------------------------------------------------- rendering
     def render(self):

@@ -4,46 +4,21 @@ from __future__ import annotations
 
 import math
 
-import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from surg_envs.sensors.ft_sensor import FTSensorModel
-from surg_envs.models.trocar import SHAFT_LENGTH, TrocarPhysics
 from surg_envs.envs.mujoco_env import MujocoTaskEnv
+from surg_envs.envs.obs_layout import ObsLayout, symmetric
+from surg_envs.envs.trocar_arm import ARM_KWARGS, REWARD_WEIGHTS, TrocarArm
 from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.tasks.surgeon_commands import PROFILES, SurgeonCommand
-from surg_envs.validation import (
-    check_choice,
-    check_number,
-    check_positive,
-    check_range_pair,
-    check_vector,
-)
+from surg_envs.validation import check_choice, check_number, check_positive, check_vector
 
 DEG = math.pi / 180.0
-ACTION_MODES = ("tip_twist", "joint_velocity")
-DEPTH_VALID = (0.02, 0.38)  # keeps the incision on the 40 cm shaft with margin (m)
-STIFFNESS_VALID = (1.0, 1e5)  # N/m
-DEFAULT_REWARD_WEIGHTS = {"alive": 1.0, "lateral_force": -1.0, "tracking": -0.5, "action_rate": -0.05}
+DEFAULT_REWARD_WEIGHTS = {"alive": 1.0, "lateral_force": REWARD_WEIGHTS["lateral_force"], "tracking": -0.5,
+                          "action_rate": REWARD_WEIGHTS["action_rate"]}
 # scale of each command component in the tracking term: an error this large costs 1 (m/s, rad/s, rad/s, rad/s)
 TRACKING_SCALE = np.array([0.005, 1.5 * DEG, 1.5 * DEG, 1.5 * DEG])
-FT_RANGE = np.array([100.0] * 3 + [10.0] * 3)  # sensor saturation (N, N m)
-JOINT_LIMIT_MARGIN = 0.01  # rad
-SINGULAR_FRACTION = 0.05  # |det J_N| below this fraction of its home value ends the episode
-DEPTH_END = (0.01, 0.39)  # m
-SETTLE_S = 0.3  # s of physics at rest before each episode
-
-OBS_LAYOUT = {
-    "ft_force": slice(0, 3),
-    "ft_torque": slice(3, 6),
-    "command": slice(6, 10),
-    "joint_pos": slice(10, 16),
-    "joint_vel": slice(16, 22),
-    "tip_pos": slice(22, 25),
-    "tip_quat": slice(25, 29),
-}
-PRIVILEGED_LAYOUT = {"true_depth": slice(29, 30), "true_stiffness": slice(30, 31)}
 
 
 class TrocarTeleopEnv(MujocoTaskEnv):
@@ -66,7 +41,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
     ``info["n_clipped_actions"]``; NaN or infinite actions raise ``ValueError``.
 
     ## Observation space
-    ``Box(float32)`` of 29 elements (31 with ``privileged=True``); slices in ``OBS_LAYOUT``:
+    ``Box(float32)`` of 29 elements (31 with ``privileged=True``); slices in ``policy_params()["obs_layout"]`` (declared once in ``self.layout``):
 
     | index | name | unit | frame / meaning |
     |-------|------|------|-----------------|
@@ -164,17 +139,11 @@ class TrocarTeleopEnv(MujocoTaskEnv):
     ):
         super().__init__("trocar_teleop.xml", control_freq, physics_dt, render_mode, width, height, camera)
         self.horizon_s = check_number("horizon_s", horizon_s, self.control_dt, 1e5)
-        self.fixed_depth = None if depth is None else check_number("depth", depth, *DEPTH_VALID)
-        self.depth_range = check_range_pair("depth_range", depth_range, *DEPTH_VALID)
-        self.fixed_stiffness = None if stiffness is None else check_number("stiffness", stiffness, *STIFFNESS_VALID)
-        self.stiffness_range = check_range_pair("stiffness_range", stiffness_range, *STIFFNESS_VALID)
-        self.wall_damping = check_number("wall_damping", wall_damping, 0.0, 1e3)
-        self.trocar_friction = check_number("trocar_friction", trocar_friction, 0.0, 10.0)
-        self.action_mode = check_choice("action_mode", action_mode, ACTION_MODES)
-        self.max_linear_velocity = check_number("max_linear_velocity", max_linear_velocity, 1e-4, 0.5)
-        self.max_angular_velocity = check_number("max_angular_velocity", max_angular_velocity, 1e-3, 3.0)
+        arm_kwargs = {k: v for k, v in locals().items() if k in ARM_KWARGS}
         check_choice("command_profile", command_profile, PROFILES)
-        limits = np.array([self.max_linear_velocity] + [self.max_angular_velocity] * 3)
+        self.arm = TrocarArm(self.model, self.data, **arm_kwargs)
+        self.action_mode = self.arm.action_mode
+        limits = self.arm.command_limits
         amp = check_vector("command_amplitude", command_amplitude, 4, 0.0, math.inf)
         if np.any(amp > limits):
             raise ValueError(
@@ -183,215 +152,98 @@ class TrocarTeleopEnv(MujocoTaskEnv):
             )
         self.command_period_s = check_positive("command_period_s", command_period_s)
         self.command = SurgeonCommand(command_profile, amp, self.command_period_s)
-        self.ft_sensor = FTSensorModel(ft_force_noise_std, ft_torque_noise_std, ft_force_bias, ft_torque_bias,
-                                       ft_bias_random_std)
-        self.ft_gravity_compensation = bool(ft_gravity_compensation)
-        self.force_limit = check_positive("force_limit", force_limit)
-        self.hard_force_limit = check_number("hard_force_limit", hard_force_limit, self.force_limit, 1e4)
         self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
         self.privileged = bool(privileged)
-
-        self._twist_scale = np.array([self.max_linear_velocity] * 3 + [self.max_angular_velocity] * 3)
         self._inv_tracking_scale = 1.0 / TRACKING_SCALE
-        self._quat = np.zeros(4)
-        self._bind()
-        self._obs_low, self._obs_high = self._observation_bounds(limits)
-        self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
-
-        # home manipulability, for the singularity test
-        self.physics.place(0.5 * sum(self.depth_range))
-        self.physics.update_jacobian()
-        self._home_det = self.physics.abs_det_jacobian
-        self._q_low = self.physics.joint_range[:, 0] + JOINT_LIMIT_MARGIN
-        self._q_high = self.physics.joint_range[:, 1] - JOINT_LIMIT_MARGIN
-        self._reset_episode_state()
-
-    # ------------------------------------------------------------------ setup
-    def _bind(self) -> None:
-        self.physics = TrocarPhysics(self.model, self.data)
-        self.physics.update_jacobian()
-
-    def _observation_bounds(self, command_limits: np.ndarray):
-        p = self.physics
-        vlim = 2.0 * p.joint_velocity_limit
-        low = np.concatenate([-FT_RANGE, -command_limits, p.joint_range[:, 0], -vlim, [-2.0] * 3, [-1.0] * 4])
-        high = np.concatenate([FT_RANGE, command_limits, p.joint_range[:, 1], vlim, [2.0] * 3, [1.0] * 4])
+        arm = self.arm
+        blocks = [*arm.sensor_blocks(),
+                  symmetric("command", 4, limits, "m/s, rad/s",
+                            "W* = (d_dot*, omega_x*, omega_y*, omega_z*) in F_c; the command to execute next"),
+                  *arm.kinematic_blocks()]
         if self.privileged:
-            low = np.concatenate([low, [0.0, 0.0]])
-            high = np.concatenate([high, [SHAFT_LENGTH, STIFFNESS_VALID[1]]])
-        return low.astype(np.float32), high.astype(np.float32)
-
-    def _reset_episode_state(self) -> None:
-        self._prev_action = np.zeros(6)
-        self._n_clipped = 0
+            blocks += arm.privileged_blocks()
+        self.layout = ObsLayout(blocks)
+        self.observation_space = self.layout.space()
+        self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
         self._success = True
-        self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         self._w_star = np.zeros(4)
+        self._w_active = np.zeros(4)
+        self._achieved = np.zeros(4)
+        self._cost = 0.0
 
-    # ------------------------------------------------------------------- API
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        options = dict(options or {})
+    def _bind(self) -> None:
+        self.arm.bind(self.model, self.data)
+
+    @property
+    def physics(self):
+        """The trocar arm's physics accessor (``surg_envs/models/trocar.py``)."""
+        return self.arm.physics
+
+    def _settle(self, nstep: int) -> bool:
+        self._reset_warnings()
+        return self._step_physics(nstep)
+
+    # ------------------------------------------------------------------ hooks
+    def _reset_task(self, options: dict) -> None:
         unknown = set(options) - {"depth", "stiffness"}
         if unknown:
             raise ValueError(f"reset options may only contain 'depth' and 'stiffness', got {sorted(unknown)}")
         rng = self.np_random
-        depth = options.get("depth", self.fixed_depth)
-        depth = rng.uniform(*self.depth_range) if depth is None else check_number("depth", depth, *DEPTH_VALID)
-        g = options.get("stiffness", self.fixed_stiffness)
-        g = rng.uniform(*self.stiffness_range) if g is None else check_number("stiffness", g, *STIFFNESS_VALID)
-        self.physics.set_wall(g, self.wall_damping, self.trocar_friction)
-        self.physics.place(depth)
-        self._reset_warnings()
-        # let the arm's joint servos take up the tool's weight before the episode starts (the clock restarts at 0)
-        self._step_physics(int(round(SETTLE_S / self.model.opt.timestep)))
-        self.data.time = 0.0
-        self.ft_sensor.reset(rng)
+        self.arm.reset(rng, options, self._settle, self.model)
         self.command.reset(rng)
-        self._reset_episode_state()
+        self._success = True
+        self._cost = 0.0
         self._w_star = self.command.at(0.0)
-        self.physics.update_jacobian()
-        true_ft = self.physics.ft_external(self.ft_gravity_compensation)
-        obs = self._observation(true_ft)
-        info = self._base_info(true_ft)
-        self._last_base_info = info
-        info.update(reward_terms=self.rewards.zero_terms(), reward_weights=dict(self.rewards.weights))
-        return obs, info
+        self._w_active = self._w_star
 
-    def step(self, action):
-        clipped = self._clip_action(action)
-        qdot, saturated = self._joint_velocity(clipped)
-        self.data.ctrl[:] = qdot
-        w_active = self._w_star
-        if not self._step_physics():
-            return self._unstable_step(w_active)
+    def _apply_action(self, a: np.ndarray) -> None:
+        self._action = a
+        self.arm.apply(a)
+        self._w_active = self._w_star
 
-        p = self.physics
-        p.update_jacobian()  # for the termination test now and the next action
-        true_ft = p.ft_external(self.ft_gravity_compensation)
-        achieved = p.tip_twist()[2:]
-        lateral = math.hypot(true_ft[0], true_ft[1])
-        e = (achieved - w_active) * self._inv_tracking_scale
-        da = clipped - self._prev_action
-        terms = {
-            "alive": 1.0,
-            "lateral_force": (lateral / self.force_limit) ** 2,
-            "tracking": float(e @ e) * 0.25,
-            "action_rate": float(da @ da) / 6.0,
-        }
-        reward = self.rewards.combine(terms)
-        self._prev_action = clipped
-        cost = 1.0 if lateral > self.force_limit else 0.0
-        if cost:
+    def _after_physics(self) -> None:
+        arm = self.arm
+        arm.measure()
+        self._achieved = arm.physics.tip_twist()[2:]
+        self._cost = arm.cost()
+        if self._cost:
             self._success = False
-
         self._w_star = self.command.at(self.data.time)
-        obs = self._observation(true_ft)
-        reason = self._termination_reason(lateral)
-        terminated = bool(reason)
-        truncated = False
-        if not terminated and self.data.time >= self.horizon_s - 1e-9:
-            truncated, reason = True, "horizon"
 
-        info = self._base_info(true_ft)
-        self._last_base_info = info
-        info.update(
-            reward_terms=terms,
-            reward_weights=dict(self.rewards.weights),
-            cost=cost,
-            achieved_command=achieved,
-            executed_command=w_active,
-            joint_velocity_saturated=saturated,
-            termination_reason=reason,
-        )
-        return obs, reward, terminated, truncated, info
-
-    def policy_params(self) -> dict:
-        """Static, public facts a controller may use (no hidden state): control period, observation layout,
-        action mode and scaling, the shaft length l (sensor origin to tool tip) and the force limit."""
-        return {
-            "control_dt": self.control_dt,
-            "obs_layout": self._layout_ranges(OBS_LAYOUT, PRIVILEGED_LAYOUT if self.privileged else {}),
-            "action_mode": self.action_mode,
-            "twist_scale": self._twist_scale.tolist(),
-            "joint_velocity_limit": self.physics.joint_velocity_limit.tolist(),
-            "shaft_length": SHAFT_LENGTH,
-            "force_limit": self.force_limit,
-        }
-
-    # ---------------------------------------------------------------- pieces
-    def _joint_velocity(self, a: np.ndarray) -> tuple[np.ndarray, bool]:
-        limit = self.physics.joint_velocity_limit
-        if self.action_mode == "tip_twist":
-            qdot = self.physics.joint_velocity_for(a * self._twist_scale)
-        else:
-            qdot = a * limit
-        ratio = float((np.abs(qdot) / limit).max())
-        if ratio > 1.0:
-            return qdot / ratio, True
-        return qdot, False
-
-    def _observation(self, true_ft: np.ndarray) -> np.ndarray:
+    def _observation(self) -> np.ndarray:
         """Fill a fresh observation array (float32), clipped to the observation space."""
-        p, d = self.physics, self.data
-        obs = np.empty(self._obs_low.shape, dtype=np.float32)
-        obs[0:6] = self.ft_sensor.measure(true_ft, self.np_random)
-        obs[6:10] = self._w_star
-        obs[10:16] = d.qpos[:6]
-        obs[16:22] = d.qvel[:6]
-        obs[22:25] = d.site_xpos[p.tip_sid]
-        quat = self._quat
-        mujoco.mju_mat2Quat(quat, d.site_xmat[p.tip_sid])
-        obs[25:29] = quat if quat[0] >= 0 else -quat
+        sl = self.layout.slices
+        obs = np.empty(self.layout.size, dtype=np.float32)
+        self.arm.write_sensor(obs, sl, self.np_random)
+        obs[sl["command"]] = self._w_star
+        self.arm.write_kinematics(obs, sl)
         if self.privileged:
-            obs[29] = p.depth
-            obs[30] = p.stiffness
-        np.clip(obs, self._obs_low, self._obs_high, out=obs)
-        self._obs = obs
+            self.arm.write_privileged(obs, sl)
+        np.clip(obs, self.layout.low, self.layout.high, out=obs)
         return obs
 
-    def _termination_reason(self, lateral: float) -> str:
-        p = self.physics
-        q = self.data.qpos[:6]
-        if lateral > self.hard_force_limit:
-            return "lateral_force_limit"
-        if (q < self._q_low).any() or (q > self._q_high).any():
-            return "joint_limit"
-        if not DEPTH_END[0] <= p.depth <= DEPTH_END[1]:
-            return "depth_limit"
-        if p.abs_det_jacobian < SINGULAR_FRACTION * self._home_det:
-            return "singularity"
-        return ""
-
-    def _base_info(self, true_ft: np.ndarray) -> dict:
-        p = self.physics
+    def _info(self) -> dict:
         return {
-            "lateral_force_N": math.hypot(true_ft[0], true_ft[1]),
-            "lateral_force_vec_N": true_ft[:2].copy(),
-            "true_depth_m": p.depth,
-            "wall_stiffness_N_m": p.stiffness,
-            "incision_displacement_m": p.incision_displacement(),
-            "closure_error_m": p.closure_error(),
+            **self.arm.info(),
             "command": self._w_star.copy(),
-            "cost": 0.0,
+            "achieved_command": self._achieved.copy(),
+            "executed_command": self._w_active.copy(),
+            "cost": self._cost,
             "success": self._success,
             "sim_unstable": False,
-            "termination_reason": "",
-            "n_clipped_actions": self._n_clipped,
             "time_s": float(self.data.time),
         }
 
-    def _unstable_step(self, w_active: np.ndarray):
-        """The physics blew up: end the episode with the last valid observation and a flag."""
-        info = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._last_base_info.items()}
-        info.update(
-            sim_unstable=True,
-            termination_reason="sim_unstable",
-            reward_terms=self.rewards.zero_terms(),
-            reward_weights=dict(self.rewards.weights),
-            success=self._success,
-            n_clipped_actions=self._n_clipped,
-            executed_command=w_active,
-        )
-        return self._obs.copy(), 0.0, False, True, info
+    def _termination_reason(self, info: dict) -> str:
+        return self.arm.termination_reason()
+
+    def _reward_terms(self, info: dict, terminated: bool) -> dict[str, float]:
+        e = (self._achieved - self._w_active) * self._inv_tracking_scale
+        return {"alive": 1.0, "tracking": float(e @ e) * 0.25, **self.arm.reward_terms(self._action)}
+
+    def _unstable_info(self) -> dict:
+        return {"success": self._success, "executed_command": self._w_active.copy()}
+
+    def _policy_params(self) -> dict:
+        """The arm's public facts (action scaling, joint velocity limits, shaft length l, force limit)."""
+        return self.arm.policy_params()

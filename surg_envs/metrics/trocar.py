@@ -34,7 +34,7 @@ class TrocarRecorder(EpisodeRecorder):
 
     def __init__(self, env, policy):
         super().__init__(env, policy)
-        self.force_limit = float(env.unwrapped.force_limit)
+        self.force_limit = float(env.unwrapped.policy_params()["force_limit"])
         self.t, self.f, self.depth, self.d_hat, self.cmd, self.achieved = [], [], [], [], [], []
         self.success = True
 

@@ -1,4 +1,4 @@
-"""Physics queries for the trocar model (``assets/trocar_teleop.xml``), separated from task logic.
+"""Physics queries for the trocar-arm scenes (``assets/trocar_arm/*.xml``), separated from task logic.
 
 The abdominal wall and the trocar are a closed chain simulated by MuJoCo (see the XML's header): the incision body
 moves laterally on two slide joints with stiffness ``g`` and damping, a ball joint lets the shaft pivot about it and a
@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 ARM_JOINTS = ("j1", "j2", "j3", "j4", "j5", "j6")
+ARM_ACTUATORS = ("v1", "v2", "v3", "v4", "v5", "v6")
 SHAFT_LENGTH = 0.40  # l: F/T sensor origin to tool tip (m)
 HOME_SEED = np.array([0.0, 0.545, 1.535, 0.0, 1.061, 0.0])
 # tool-tip frame F_c at the home pose: z_c straight down into the patient, x_c along -x of the world
@@ -31,15 +32,26 @@ def _id(model, obj, name):
 class TrocarPhysics:
     """Typed access to the trocar model's MuJoCo state. Holds ids and views; cheap to rebuild after unpickling."""
 
+    def joint_positions(self) -> np.ndarray:
+        return self.data.qpos[self.arm_qadr]
+
+    def joint_velocities(self) -> np.ndarray:
+        return self.data.qvel[self.arm_dadr]
+
+    def set_joint_velocity_command(self, qdot: np.ndarray) -> None:
+        self.data.ctrl[self.arm_act] = qdot
+
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
         self.model, self.data = model, data
         J = mujoco.mjtObj
         jids = [_id(model, J.mjOBJ_JOINT, n) for n in ARM_JOINTS]
         self.arm_qadr = np.array([model.jnt_qposadr[j] for j in jids])
         self.arm_dadr = np.array([model.jnt_dofadr[j] for j in jids])
-        assert np.all(self.arm_qadr == np.arange(6)) and np.all(self.arm_dadr == np.arange(6))
+        aids = [_id(model, J.mjOBJ_ACTUATOR, n) for n in ARM_ACTUATORS]
+        self.arm_act = np.array(aids)
+        self.arm_actadr = np.array([model.actuator_actadr[a] for a in aids])
         self.joint_range = model.jnt_range[jids].copy()
-        self.joint_velocity_limit = model.actuator_ctrlrange[:, 1].copy()
+        self.joint_velocity_limit = model.actuator_ctrlrange[aids, 1].copy()
         wx, wy = _id(model, J.mjOBJ_JOINT, "wall_x"), _id(model, J.mjOBJ_JOINT, "wall_y")
         self.wall_jids = np.array([wx, wy])
         self.wall_qadr = np.array([model.jnt_qposadr[wx], model.jnt_qposadr[wy]])
@@ -96,7 +108,7 @@ class TrocarPhysics:
         quat_err = np.zeros(4)
         rot_err = np.zeros(3)
         for _ in range(iters):
-            d.qpos[:6] = q
+            d.qpos[self.arm_qadr] = q
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             pos = d.site_xpos[self.tip_sid]
@@ -107,7 +119,7 @@ class TrocarPhysics:
             if err @ err < tol * tol:
                 break
             mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.tip_sid)
-            jac = np.vstack([self._jacp[:, :6], self._jacr[:, :6]])
+            jac = np.vstack([self._jacp[:, self.arm_dadr], self._jacr[:, self.arm_dadr]])
             q = q + np.linalg.solve(jac.T @ jac + 1e-8 * np.eye(6), jac.T @ err)
         if np.linalg.norm(err) > 1e-6:
             raise RuntimeError(f"arm IK did not converge (residual {np.linalg.norm(err):.2e})")
@@ -120,8 +132,8 @@ class TrocarPhysics:
         mujoco.mj_resetData(m, d)
         tip_pos = self.incision_rest + depth * tip_rot[:, 2]
         q = self.solve_arm_ik(tip_pos, tip_rot)
-        d.qpos[:6] = q
-        d.act[:6] = q
+        d.qpos[self.arm_qadr] = q
+        d.act[self.arm_actadr] = q
         d.qpos[self.wall_qadr] = 0.0
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, (self._sleeve_ref_rot.T @ tip_rot).ravel())
@@ -135,10 +147,6 @@ class TrocarPhysics:
     def depth(self) -> float:
         """True penetration depth d: distance from the incision point to the tool tip along the shaft (m)."""
         return float(self.data.qpos[self.depth_qadr])
-
-    @property
-    def depth_rate(self) -> float:
-        return float(self.data.qvel[self.depth_dadr])
 
     @property
     def stiffness(self) -> float:
@@ -156,9 +164,6 @@ class TrocarPhysics:
         dot = r[0] * a[0] + r[1] * a[1] + r[2] * a[2]
         return math.sqrt(max(0.0, r[0] ** 2 + r[1] ** 2 + r[2] ** 2 - dot * dot))
 
-    def tip_position(self) -> np.ndarray:
-        return self.data.site_xpos[self.tip_sid].copy()
-
     def tip_rotation(self) -> np.ndarray:
         """Rotation of F_c in the world (columns x_c, y_c, z_c)."""
         return self.data.site_xmat[self.tip_sid].reshape(3, 3).copy()
@@ -174,8 +179,8 @@ class TrocarPhysics:
         jac = self._jac
         mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self.tip_sid)
         rt = self._site_xmat[self.tip_sid].reshape(3, 3).T
-        np.matmul(rt, self._jacp[:, :6], out=jac[:3])
-        np.matmul(rt, self._jacr[:, :6], out=jac[3:])
+        np.matmul(rt, self._jacp[:, self.arm_dadr], out=jac[:3])
+        np.matmul(rt, self._jacr[:, self.arm_dadr], out=jac[3:])
         np.matmul(jac.T, jac, out=self._chol)
         mujoco.mju_cholFactor(self._chol, 1e-12)
         self.abs_det_jacobian = math.prod(self._chol.flat[::7].tolist())  # |det J| = prod(diag L)
