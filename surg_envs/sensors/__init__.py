@@ -1,0 +1,1 @@
+"""Simulated sensors that are pure functions of geometry (no MuJoCo state): laser-pointer image features."""
