@@ -121,9 +121,9 @@ def test_clutter_is_rejected_and_strongest_blobs_kept():
     on, off = image_pair(rng, [(pts[0], LASER), (pts[1], LASER), (pts[2], LED)])
     on = on.copy()
     on[5:60, 5:60] = 255  # a large specular change (area above max_area_px)
-    on[200, 300] = 0  # a single hot pixel (removed by the opening)
+    on[200:202, 300:302] = (255, 0, 0)  # a 2x2 laser-coloured speck: above min_area_px, removed by the opening
     det = se.extract_spots(on, off)
-    assert det.visible.all()
+    assert det.visible.all() and det.n_laser_blobs == 2 and det.n_led_blobs == 1
     np.testing.assert_allclose(det.points, pts, atol=0.3)
 
 

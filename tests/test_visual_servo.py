@@ -15,6 +15,7 @@ from baselines.clamping.visual_servo import (
     saturate,
 )
 from surg_envs.sensors.laser_features import PAPER_TARGET, feature_error
+from surg_envs.sensors.laser_features import wrap_angle as lf_wrap
 
 # Eq. 7 structure; magnitudes of a laparoscope ~10 cm away: px/rad for omega, px/m for d_dot, rad/rad for phi
 J_TRUE = np.array(
@@ -34,6 +35,9 @@ J_MIRROR = np.array(
         [0.0, 0.0, 0.0, -1.0],
     ]
 )
+# a real scene breaks Sec. 2.2's property iii a little: omega_x, omega_y then also turn phi (J_i42, J_i43 != 0)
+J_COUPLED = J_TRUE.copy()
+J_COUPLED[3, 1:3] = [0.3, -0.2]
 NOISE = np.array([0.3, 0.3, 0.3, 0.002])  # px, px, px, rad
 S0 = np.array([250.0, 200.0, 60.0, math.radians(40.0)])
 DT = 0.01
@@ -101,6 +105,14 @@ def test_probe_identifier_recovers_all_eq8_entries(back_and_forth):
     assert set(ident.estimates) == set(ij.EQ8_ENTRIES) and not ident.failed
 
 
+def test_probe_identifier_unwraps_phi_across_pi():
+    ident = ij.ProbeIdentifier([ij.Probe(ij.OMEGA_Z, math.radians(3.0), 3.0, (ij.PHI,))])
+    phi = math.radians(175.0)
+    while (command := ident.step([0.0, 0.0, 0.0, lf_wrap(phi)], DT)) is not None:
+        phi += command[3] * DT  # crosses +180 deg after ~1.7 s
+    assert ident.estimates[(ij.PHI, ij.OMEGA_Z)] == pytest.approx(1.0, rel=1e-6)
+
+
 def test_probe_identifier_tolerates_dropouts_and_reports_total_loss():
     probe = ij.Probe(ij.OMEGA_Z, math.radians(3.0), 3.0, (ij.PHI,))
     ident = ij.ProbeIdentifier([probe])
@@ -157,7 +169,7 @@ def _spans(stages):
     return {name: (int(np.argmax(stages == name)), int(len(stages) - 1 - np.argmax(stages[::-1] == name))) for name in set(stages)}
 
 
-@pytest.mark.parametrize("J_true", [J_TRUE, J_MIRROR], ids=["nominal", "mirrored"])
+@pytest.mark.parametrize("J_true", [J_TRUE, J_MIRROR, J_COUPLED], ids=["nominal", "mirrored", "phi-coupled"])
 def test_staged_controller_converges_stage_by_stage(J_true):
     settings = ServoSettings()
     ctrl = StagedVisualServo(settings)
@@ -184,7 +196,7 @@ def test_staged_controller_converges_stage_by_stage(J_true):
     assert np.abs(err[b, :2]).max() > 20.0
     # phase 2: u_c, v_c converge while phi is held
     a2, b2 = span["uv"]
-    assert np.abs(err[a2 : b2 + 1, 3]).max() < 2 * settings.tol_phi_rad
+    assert np.abs(err[a2 + 300 : b2 + 1, 3]).max() < settings.tol_phi_rad  # held (after the probes' disturbance)
     assert np.all(np.abs(err[b2, :2]) <= settings.tol_uv_px)
     assert np.abs(err[b2, 2]) > 10.0  # alpha not yet
     assert np.count_nonzero(ws[a2 : b2 + 1, 0]) == 0  # no d_dot before phase 3
