@@ -48,7 +48,7 @@ REFRACTORY_S = 0.200
 T_WAVE_WINDOW_S = 0.360
 SEARCH_BACK_FACTOR = 1.66
 RR_LOW, RR_HIGH = 0.92, 1.16  # RR_AVERAGE2 keeps intervals within these fractions of itself
-MIN_SNR = 5.0  # median signal peak / median noise peak (integrated signal) below which no beats are detectable
+MIN_SNR = 8.0  # ``signal_to_background`` below which an ECG has no detectable beats
 
 
 def _odd(n: float) -> int:
@@ -214,7 +214,7 @@ def pan_tompkins(ecg, fs, searchback: bool = True, t_wave_check: bool = True) ->
     """Run the full detector (steps 1-9 of the module docstring) on a whole ECG and return every decision.
 
     Raises a one-line ``ValueError`` for bad input (``validate_ecg``) and ``"ECG ...: no detectable beats"``
-    when fewer than two QRS complexes stand out of the noise (signal-to-noise peak ratio below ``MIN_SNR``).
+    when fewer than two QRS complexes stand out of the background (``signal_to_background`` below ``MIN_SNR``).
     """
     x, fs = validate_ecg(ecg, fs)
     bp = band_pass(x - np.median(x), fs)
@@ -237,6 +237,10 @@ def pan_tompkins(ecg, fs, searchback: bool = True, t_wave_check: bool = True) ->
     qrs, sb_flags, noise = [], [], []  # qrs: candidate indices into cand
     rr_regular = []  # the last 8 RR intervals within RR_LOW-RR_HIGH of their mean (RR_AVERAGE2)
 
+    def is_t_wave(j, q):
+        """Step 7: within 360 ms of QRS ``q`` and less than half its maximal slope."""
+        return r_loc[j] - r_loc[q] < t_wave and slope[j] < 0.5 * slope[q]
+
     def accept(j, via_searchback):
         if qrs:
             rr = r_loc[j] - r_loc[qrs[-1]]
@@ -256,8 +260,9 @@ def pan_tompkins(ecg, fs, searchback: bool = True, t_wave_check: bool = True) ->
             limit = SEARCH_BACK_FACTOR * np.mean(rr_regular)
             last = r_loc[qrs[-1]]
             if r_loc[j] - last > limit:
-                pool = [k for k in noise if r_loc[k] - last > refractory and mwi[cand[k]] > thr_i.t2
-                        and peak_f[k] > thr_f.t2 and k > qrs[-1]]
+                pool = [k for k in noise if k > qrs[-1] and r_loc[k] - last > refractory
+                        and mwi[cand[k]] > thr_i.t2 and peak_f[k] > thr_f.t2
+                        and not (t_wave_check and is_t_wave(k, qrs[-1]))]
                 if pool:
                     best = max(pool, key=lambda k: mwi[cand[k]])
                     noise.remove(best)
@@ -271,7 +276,7 @@ def pan_tompkins(ecg, fs, searchback: bool = True, t_wave_check: bool = True) ->
                 if pi > mwi[cand[qrs[-1]]] and gap <= half:  # same complex, a better fiducial: move it
                     qrs[-1] = j
                 is_qrs = False
-            elif t_wave_check and gap < t_wave and slope[j] < 0.5 * slope[qrs[-1]]:
+            elif t_wave_check and is_t_wave(j, qrs[-1]):
                 is_qrs = False  # step 7, T-wave discrimination
         if is_qrs:
             accept(j, False)
@@ -282,19 +287,27 @@ def pan_tompkins(ecg, fs, searchback: bool = True, t_wave_check: bool = True) ->
         j += 1
 
     qrs_arr = np.array(qrs, dtype=int)
-    sig = mwi[cand[qrs_arr]] if qrs else np.zeros(0)
-    nz = mwi[cand[np.array(noise, dtype=int)]] if noise else np.zeros(0)
-    snr = float(np.median(sig) / max(np.median(nz), 1e-300 * max(np.median(sig), 1e-300))) if sig.size and nz.size \
-        else (np.inf if sig.size else 0.0)
+    snr = signal_to_background(mwi, cand[qrs_arr])
     if qrs_arr.size < 2 or snr < MIN_SNR:
         raise ValueError(f"ECG ({x.size} samples, {x.size / fs:.3g} s at {fs:g} Hz): no detectable beats "
-                         f"(QRS-to-noise peak ratio {snr:.2g}, need >= {MIN_SNR:g})")
+                         f"(QRS-to-background ratio {snr:.2g}, need >= {MIN_SNR:g})")
     order = np.argsort(r_loc[qrs_arr])
     qrs_arr = qrs_arr[order]
     r = r_loc[qrs_arr]
     return PanTompkinsResult(r, cand[qrs_arr], np.array(sb_flags, dtype=bool)[order],
                              np.where(bp[r] >= 0, 1, -1), cand[np.array(sorted(noise), dtype=int)], snr,
                              detector_latency_s(fs))
+
+
+def signal_to_background(mwi: np.ndarray, fiducials: np.ndarray) -> float:
+    """Detection quality: the median integrated-signal value at the QRS fiducials over the 25th percentile of the
+    whole integrated signal (its background: QRS and T waves fill well under 75 % of the time even at 180 bpm,
+    so tall T waves and artefacts barely move it). Measured: white, band-limited or random-walk noise alone
+    gives <= 3.8; the synthetic ECGs give >= 19 (180 bpm), tall-T-wave ECGs ~22, slow or clean ones >= 70."""
+    if fiducials.size == 0:
+        return 0.0
+    sig, bg = float(np.median(mwi[fiducials])), float(np.percentile(mwi, 25))
+    return sig / bg if bg > 0 else np.inf
 
 
 def detect_r_peaks_pt(ecg, fs) -> np.ndarray:
