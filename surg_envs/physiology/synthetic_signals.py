@@ -15,8 +15,9 @@ Surface-track model: the rigid pose of a small patch is ``R(t) = R0 exp([r_d(phi
 ``p(t) = p0 + R0 (s_d(phi_d) + s_h(phi_h))``, with respiratory and cardiac components periodic in smooth phases
 (Fourier series with a few harmonics, zero at phase 0). The tracked points are
 ``x_i(t) = p(t) + R(t) (u_i + d_i(phi_h)) + noise``: rest offsets ``u_i`` on a slightly curved patch, plus a
-non-rigid deformation ``d_i`` periodic with the heartbeat, mostly tangential to the surface (its normal part is
-``normal_fraction`` of the tangential one), scaled to a chosen peak-to-peak amplitude per point.
+non-rigid deformation ``d_i`` periodic with the heartbeat and zero-mean over a cycle (so the rigid pose is that of
+the mean deformed shape), mostly tangential to the surface (its normal part is ``normal_fraction`` of the
+tangential one), scaled to a chosen peak-to-peak amplitude per point.
 """
 
 from __future__ import annotations
@@ -340,7 +341,8 @@ def synthesize_surface_tracks(rng: np.random.Generator, duration_s: float = 30.0
     d_body = np.zeros((t.size, n_points, 3))
     for i in range(n_points):
         c, s = _random_periodic(rng, 3, np.array([1.0, 1.0, normal_fraction]), rng.uniform(*deformation_pp_m))
-        d_body[:, i] = _fourier(phi_h, c, s)
+        d_body[:, i] = _fourier(phi_h, c, s) + c.sum(axis=0)  # zero mean over a cycle: the rigid pose is the
+        # pose of the mean deformed shape
     deformation = np.einsum("tij,tnj->tni", R, d_body)
     clean = p[:, None, :] + np.einsum("tij,nj->tni", R, u) + deformation
     points = clean + noise_std_m * rng.standard_normal(clean.shape)
