@@ -101,6 +101,18 @@ def test_refractory_period_keeps_one_detection_per_complex():
     assert np.diff(r).min() > 0.2 * 1000
 
 
+@pytest.mark.parametrize("fs", (250, 1000))
+def test_a_notched_complex_is_one_beat(fs):
+    """An R' as steep as the R, 160 ms later (a notched, bundle-branch-block-like complex): the T-wave check
+    does not reject it (same slope), only the 200 ms refractory period does."""
+    e = synthesize_ecg(np.random.default_rng(7), duration_s=30.0, fs=fs, heart_rate_bpm=60)
+    t = np.arange(e.samples.size) / fs
+    x = e.samples.copy()
+    for tr in e.r_times:
+        x += 0.9 * np.exp(-0.5 * ((t - tr - 0.16) / 0.008) ** 2)
+    assert match(e.r_times, detect_r_peaks_pt(x, fs) / fs)[1:] == (0, 0)
+
+
 def test_latency_is_documented_and_similar_at_every_rate():
     lat = [detector_latency_s(fs) for fs in (100, 250, 360, 500, 1000, 2000)]
     assert all(0.15 < v < 0.25 for v in lat) and max(lat) - min(lat) < 0.03
