@@ -94,7 +94,8 @@ def test_loop_is_periodic_and_smooth_across_the_seam(recording):
     eps = 1e-9
     for seam in (sr.duration, sr.period):  # the last frame and the wrap back to the first
         x, y = sr.evaluate(seam - eps), sr.evaluate(seam + eps)
-        assert np.abs(x.lin_acc - y.lin_acc).max() < 1e-6 and np.abs(x.pos - y.pos).max() < 1e-9
+        for name, tol in (("pos", 1e-9), ("lin_vel", 1e-8), ("ang_vel", 1e-7), ("lin_acc", 1e-6), ("ang_acc", 1e-5)):
+            assert np.abs(getattr(x, name) - getattr(y, name)).max() < tol, f"{name} jumps at the seam {seam}"
     assert sr.seam_gap[0] == pytest.approx(np.linalg.norm(recording.p[-1] - recording.p[0]))
 
 
@@ -136,3 +137,19 @@ def test_bad_arguments(recording):
         SmoothReplay(t, p)
     with pytest.raises(ValueError, match=r"pos must be finite with shape"):
         SmoothReplay(t, p[:-1], rot=r)
+
+
+def test_fast_rotation_derivatives_include_the_renormalisation():
+    """Large steps between frames (~17 deg at 10 Hz) make |q| of the component spline dip between knots: the
+    analytic angular velocity and acceleration must still be the derivatives of the renormalised rotation."""
+    t = np.arange(0, 4.0, 0.1)
+    axis = np.stack([np.cos(0.7 * t), np.sin(0.7 * t), 0.5 + 0 * t], -1)
+    from surg_envs.physiology._so3 import exp_rotvec
+    rot = exp_rotvec(axis * (3.0 * t)[:, None] / np.linalg.norm(axis, axis=1, keepdims=True))
+    sr = SmoothReplay(t, np.zeros((t.size, 3)), rot=rot, end_mode="end")
+    tq = np.linspace(0.2, 3.8, 200)
+    h = 1e-6
+    s, sp, sm = sr.evaluate(tq), sr.evaluate(tq + h), sr.evaluate(tq - h)
+    w = _vee(np.einsum("...ij,...kj->...ik", (sp.rot - sm.rot) / (2 * h), s.rot))
+    np.testing.assert_allclose(w, s.ang_vel, atol=1e-6 * np.abs(s.ang_vel).max())
+    np.testing.assert_allclose((sp.ang_vel - sm.ang_vel) / (2 * h), s.ang_acc, atol=1e-5 * np.abs(s.ang_acc).max())
