@@ -5,7 +5,7 @@ import pytest
 
 from surg_envs.physiology._so3 import exp_rotvec, rotation_angle
 from surg_envs.physiology.surface_frame import (kabsch, lowpass_rotations, orientation_jitter, plane_fit,
-                                                surface_frames)
+                                                rigid_residual_rms, surface_frames)
 from surg_envs.physiology.synthetic_signals import synthesize_surface_tracks
 
 DT = 1 / 25
@@ -91,6 +91,10 @@ def test_residual_deformation_is_reported(tracks):
                                            noise_std_m=0.0)
     assert surface_frames(rigid_only.points, DT).deformation_rms.max() < 1e-9
     assert f.plane_rms.mean() < f.deformation_rms.mean()
+    # the reference shape is the mean shape: frame 0's own deformation would otherwise count in every frame
+    clean = tracks.p[:, None] + np.einsum("tij,nj->tni", tracks.R, tracks.rest_offsets) + tracks.deformation
+    first = rigid_residual_rms(clean, clean[0] - clean[0].mean(axis=0)).mean()
+    assert surface_frames(clean, DT).deformation_rms.mean() < 0.97 * first
 
 
 def test_kabsch_and_plane_fit_recover_exact_rigid_data():
