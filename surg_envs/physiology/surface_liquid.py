@@ -35,7 +35,9 @@ One control step, :meth:`LiquidLayer.step` ``(dt, jet, suction)``, applies in th
    face and sub-step ``tau``, the depth ``F = beta m_up lim_up (H_up - H_down)`` with ``beta = D0 tau / dx^2 <= 1/4``
    (the step is split into ``ceil(dt / max_stable_dt)`` equal sub-steps, ``max_stable_dt = dx^2 / (4 D0)``).
    ``lim`` is the flux limiter: a cell never sends more than ``(1 - 1e-9)`` of its mobile depth ``h - h_ret``, so no
-   cell goes negative. Every face flux is subtracted from one cell and added to its neighbour, so volume is conserved
+   cell goes negative (a depth below 1e-30 m never flows, even with ``h_ret = 0``, so the margin is not lost to
+   subnormal round-off; the suspended load is clipped at 0 after the sub-step, which removes at most a few
+   subnormal ulps). Every face flux is subtracted from one cell and added to its neighbour, so volume is conserved
    to round-off; each ``H`` becomes a convex combination of itself and its neighbours (weights ``<= 1/4``), so the
    scheme is monotone (no overshoot, no oscillation). A pool on a flat patch spreads symmetrically until it is
    a film of depth ``<= h_ret`` (its centroid does not move); on a slope it runs downhill. Suspended contamination is
@@ -242,6 +244,8 @@ class LiquidLayer:
         if not isinstance(carry_contaminant, (bool, np.bool_)):
             raise ValueError(f"carry_contaminant must be True or False, got {carry_contaminant!r}")
         self.carry_contaminant = bool(carry_contaminant)
+        # liquid thinner than this never flows; >= 1e-30 m so the limiter's relative margin is not lost to subnormals
+        self._immobile_depth = max(self.retention_depth, 1e-30)
         self.max_stable_dt = (0.25 * self.cell_area / self.flow_diffusivity if self.flow_diffusivity > 0
                               else math.inf)
         ny, nx = self.shape
@@ -484,7 +488,7 @@ class LiquidLayer:
         x faces are ``(k, k + 1)`` and the y faces ``(k, k + nx + 2)``."""
         h, s, W = self._hp, self._sp, self._row
         H = self._zp + h
-        mobile = h - self.retention_depth
+        mobile = h - self._immobile_depth
         np.maximum(mobile, 0.0, out=mobile)
         w = mobile * (beta / self.mobility_depth)  # beta * mobility, before limiting
         np.minimum(w, beta, out=w)  # ghosts are dry at the start of a sub-step, so they never send
@@ -519,6 +523,8 @@ class LiquidLayer:
         u[..., 1:] += fx
         u[..., :-W] -= fy
         u[..., W:] += fy
+        if self.carry_contaminant:  # a suspended load of a few subnormal ulps may round below 0: clip it
+            np.maximum(s, 0.0, out=s)
         if self.boundary == "outflow":
             self._harvest_ghosts()
 
@@ -649,10 +655,10 @@ class LiquidLayer:
         }
 
     def conservation_error(self) -> tuple[float, float]:
-        """Relative errors of the liquid and contamination balances (0 when nothing was put in)."""
+        """Relative errors of the liquid and contamination balances; the denominators have a floor of 1e-18 (m^3,
+        m^2: a femtolitre) so that round-off on subnormal-sized inputs does not count as an error."""
         a = self.accounting()
         liquid = abs(a["liquid_in"] - a["on_surface"] - a["sucked"] - a["outflow"])
         contam = abs(a["contamination0"] - a["contamination_surface"] - a["contamination_suspended"]
                      - a["contamination_sucked"] - a["contamination_outflow"])
-        return (liquid / a["liquid_in"] if a["liquid_in"] > 0 else liquid,
-                contam / a["contamination0"] if a["contamination0"] > 0 else contam)
+        return liquid / max(a["liquid_in"], 1e-18), contam / max(a["contamination0"], 1e-18)
