@@ -115,3 +115,16 @@ def test_concave_polygon_is_swept_cell_by_cell():
 def test_raster_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         raster_waypoints(SQUARE, **kwargs)
+
+
+def test_rays_through_vertices_are_counted_once():
+    diamond = [(300.5, 100.5), (400.5, 200.5), (300.5, 300.5), (200.5, 200.5)]
+    assert points_in_polygon(300.5, 200.5, diamond)  # the ray passes through the vertex (400.5, 200.5)
+    assert points_in_polygon(210.5, 200.5, diamond)
+    assert not points_in_polygon(150.5, 200.5, diamond) and not points_in_polygon(450.5, 200.5, diamond)
+    assert polygon_mask(diamond, W, H)[200].sum() == 200  # the row through both side vertices: u in (200.5, 400.5)
+
+
+def test_a_triangle_folded_onto_itself_is_self_intersecting():
+    with pytest.raises(ValueError, match="self-intersecting"):
+        validate_polygon([(100, 100), (300, 100), (200, 100)], W, H, min_area=0.0)

@@ -148,6 +148,21 @@ def test_flow_substeps_follow_the_stability_limit():
     assert layer.depth.min() >= 0 and layer.conservation_error()[0] < 1e-12
 
 
+def test_suspended_load_moves_with_the_liquid():
+    """Upwind transport keeps a uniform concentration s / h uniform while the liquid runs downhill."""
+    layer = LiquidLayer.flat(slope=(0.3, 0.1), jet_sigma=1.0, boundary="closed", retention_depth=0.0,
+                             mobility_depth=1e-6)  # so that the thin film left by one wide jet step flows freely
+    layer.set_contamination(np.full(layer.shape, 0.5))
+    layer.step(DT, jet=(0.06, 0.06, 1e-2))  # a jet much wider than the patch: nearly uniform h and s
+    for _ in range(100):
+        layer.step(DT)
+    assert layer.depth.max() > 5 * layer.depth.min()  # the liquid has run downhill
+    wet = layer.depth > 1e-12
+    conc = layer.suspended[wet] / layer.depth[wet]
+    assert np.ptp(conc) < 1e-3 * conc.mean()  # the initial non-uniformity of the wide Gaussian
+    assert layer.conservation_error()[1] < 1e-12
+
+
 # ---------------------------------------------------------------- suction
 def test_suction_removes_at_the_rate_and_never_more_than_present():
     layer = LiquidLayer.flat(flow_diffusivity=0.0)
