@@ -10,11 +10,15 @@ with and without the suspended-load transport, and the relative liquid / contami
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from surg_envs.physiology.surface_liquid import LiquidLayer
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this checkout's surg_envs, not an installed one
+
+from surg_envs.physiology.surface_liquid import LiquidLayer  # noqa: E402
 
 PATCH = 0.12  # m
 

@@ -35,7 +35,8 @@ def polygon_area(vertices) -> float:
 
 def _orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Sign of the cross product ``(b - a) x (c - a)`` (-1, 0, 1), vectorised over the leading axes."""
-    return np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
+    ab, ac = b - a, c - a
+    return np.sign(ab[..., 0] * ac[..., 1] - ab[..., 1] * ac[..., 0])
 
 
 def _on_segment(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -98,7 +99,8 @@ def validate_polygon(vertices, width: int, height: int, *, min_area: float = DEF
     zero = np.all(p == np.roll(p, -1, axis=0), axis=1)
     if zero.any():
         k = int(np.flatnonzero(zero)[0])
-        raise ValueError(f"{name} has a zero-length edge: vertices {k} and {(k + 1) % len(p)} coincide at {tuple(p[k])}")
+        raise ValueError(f"{name} has a zero-length edge: vertices {k} and {(k + 1) % len(p)} coincide at "
+                         f"{tuple(p[k])}")
     pair = _first_self_intersection(p)
     if pair is not None:
         i, j = pair
@@ -174,9 +176,9 @@ def raster_waypoints(vertices, spacing: float, *, step: float | None = None, ins
     half the interval; an interval shorter than that gives its midpoint) and sampled every ``step`` px at most
     (default ``spacing``). Intervals are grouped into cells (:func:`_cells`) and each cell is swept line by line,
     alternating direction; cells are visited in order of their first line. With ``inset > 0`` all waypoints are
-    strictly inside the polygon; within a cell, consecutive lines are joined at the same end, so the sweep stays inside up to the
-    boundary's curvature between two lines, while the jump from one cell to the next may cross outside a concave
-    polygon. ``direction="vertical"`` sweeps columns instead of rows.
+    strictly inside the polygon; within a cell, consecutive lines are joined at the same end, so the sweep stays
+    inside up to the boundary's curvature between two lines, while the jump from one cell to the next may cross
+    outside a concave polygon. ``direction="vertical"`` sweeps columns instead of rows.
     """
     p = np.asarray(vertices, dtype=float)
     if not (isinstance(spacing, (int, float)) and math.isfinite(spacing) and spacing > 0):

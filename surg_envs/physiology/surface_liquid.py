@@ -263,8 +263,8 @@ class LiquidLayer:
         sub-step is a few contiguous vector operations; ``_h`` / ``_s`` are the interior views.
 
         Ghost terrain: ``2 z_edge - z_inner`` (linear extrapolation) for ``"outflow"``, a 1 km wall for ``"closed"``.
-        Ghost cells are dry at the start of every sub-step, so they never send; with ``"outflow"`` what they receive is counted and removed
-        after each sub-step."""
+        Ghost cells are dry at the start of every sub-step, so they never send; with ``"outflow"`` what they receive
+        is counted and removed after each sub-step."""
         ny, nx = self.shape
         zp = np.zeros((ny + 2, nx + 2))
         zp[1:-1, 1:-1] = z
