@@ -181,7 +181,8 @@ def test_bad_render_mode(env_id):
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
-def test_unstable_simulation_is_flagged_not_nan(env_id, make):
+def test_unstable_simulation_is_flagged_not_nan(env_id, make, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo may log the warning to MUJOCO_LOG.TXT in the cwd: never the checkout
     env = make(env_id)
     obs, _ = env.reset(seed=0)
     data = env.unwrapped.data
@@ -190,3 +191,77 @@ def test_unstable_simulation_is_flagged_not_nan(env_id, make):
     assert info["sim_unstable"] is True
     assert trunc and not term
     assert np.all(np.isfinite(obs)) and np.isfinite(reward)
+
+
+def _info_signature(info: dict) -> dict:
+    """Keys with the type and shape of each value (what a dataset recorder stores per key)."""
+    def sig(v):
+        if isinstance(v, dict):
+            return _info_signature(v)
+        a = np.asarray(v)
+        return (a.dtype.kind if a.dtype.kind != "i" else "f", a.shape)
+    return {k: sig(v) for k, v in info.items()}
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_info_has_the_same_keys_and_shapes_at_reset_every_step_and_unstable_step(env_id, make, tmp_path,
+                                                                               monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    env = make(env_id)
+    _, info0 = env.reset(seed=0)
+    ref = _info_signature(info0)
+    for a in _random_actions(env, 20, 0):
+        _, _, term, trunc, info = env.step(a)
+        assert _info_signature(info) == ref
+        if term or trunc:
+            _, info = env.reset(seed=1)
+            assert _info_signature(info) == ref
+    env.unwrapped.data.qvel[:] = 1e30
+    _, _, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    assert info["sim_unstable"] is True and info["is_success"] is False
+    assert _info_signature(info) == ref
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_is_success_only_on_the_last_step(env_id, make):
+    env = make(env_id, horizon_s=0.2)
+    _, info = env.reset(seed=0)
+    assert info["is_success"] is False
+    while True:
+        _, _, term, trunc, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        if term or trunc:
+            break
+        assert info["is_success"] is False
+    assert isinstance(info["is_success"], bool)
+    assert info["is_success"] == (trunc and info["termination_reason"] in ("horizon", "recording_end")
+                                  and info.get("success", True))
+
+
+def _doc_rows(doc: str) -> dict[str, str]:
+    """``name -> index text`` from the ``| index | ``name`` ... |`` rows of a docstring's observation table."""
+    rows = {}
+    for line in doc.splitlines():
+        m = re.match(r"\s*\|\s*([0-9]+(?:-[0-9]+)?)\s*\|\s*``([A-Za-z_0-9]+)``", line)
+        if m:
+            rows[m.group(2)] = m.group(1)
+    return rows
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_docstring_observation_table_matches_the_declared_layout(env_id, make):
+    from surg_envs.envs.obs_layout import ObsLayout
+
+    for kwargs in ({}, {"privileged": True}):
+        try:
+            env = make(env_id, **kwargs)
+        except TypeError:
+            continue
+        u = env.unwrapped
+        rows = _doc_rows(type(u).__doc__ or "")
+        layout = u.layout
+        for name, sl in layout.slices.items():
+            assert rows.get(name) == ObsLayout.index_text(sl), (
+                f"{env_id}: docstring row for {name!r} says {rows.get(name)!r}, layout says "
+                f"{ObsLayout.index_text(sl)!r}")
+        assert u.policy_params()["obs_layout"] == layout.ranges()
+        assert u.observation_space.shape == (layout.size,)

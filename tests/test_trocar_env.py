@@ -216,3 +216,18 @@ def test_control_rate_is_configurable():
     env = TrocarTeleopEnv(control_freq=50.0)
     assert env.n_substeps == 10 and env.control_dt == pytest.approx(0.02)
     assert env.metadata["render_fps"] == 50
+
+
+def test_is_success_is_false_after_a_step_above_the_force_limit(make):
+    """The episode reaches its horizon, but the lateral force exceeded force_limit: not a success; the same
+    episode with a generous limit is one."""
+    for force_limit, expected in ((0.05, False), (15.0, True)):
+        env = make(ENV_ID, depth=0.2, stiffness=800.0, horizon_s=0.5, force_limit=force_limit, **QUIET)
+        env.reset(seed=0)
+        action = pivot_rotation_action(env, 0.05)  # pivots 15 cm off the incision: drags the wall
+        while True:
+            _, _, term, trunc, info = env.step(action)
+            if term or trunc:
+                break
+        assert trunc and info["termination_reason"] == "horizon"
+        assert info["is_success"] is expected, info["lateral_force_N"]

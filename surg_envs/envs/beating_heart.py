@@ -72,7 +72,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
     ``ValueError``; out-of-range actions are clipped and counted in ``info["n_clipped_actions"]``.
 
     ## Observation space
-    ``Box(float32)`` of 36 elements (55 with ``privileged=True``); slices in ``policy_params()["obs_layout"]`` (declared once in ``self.layout``):
+    ``Box(float32)`` of 36 elements (55 with ``privileged=True``); slices in
+    ``policy_params()["obs_layout"]`` (declared once, in ``self.layout``):
 
     | index | name | unit | meaning |
     |---|---|---|---|
@@ -88,7 +89,10 @@ class BeatingHeartEnv(MujocoTaskEnv):
     | 29 | ``ecg`` | mV | latest ECG sample |
     | 30-32 | ``relative_position_error`` | m | ``p - Delta r_z`` of Eq. 12 in the heart frame, from the measured heart pose |
     | 33-35 | ``relative_rotation_error`` | rad | rotation vector of ``E^T R_r^h``, from the measured heart pose |
-    | 36-54 | privileged only | | true heart position, quaternion, twist ``T_h^{0,0}`` and its derivative |
+    | 36-38 | ``true_heart_pos`` | m | true heart position (privileged only) |
+    | 39-42 | ``true_heart_quat`` | - | true heart orientation (privileged only) |
+    | 43-48 | ``true_heart_twist`` | rad/s, m/s | true heart twist ``T_h^{0,0}`` (privileged only) |
+    | 49-54 | ``true_heart_twist_dot`` | rad/s^2, m/s^2 | its time derivative (privileged only) |
 
     The two relative-error features are computed from the measured (noisy, delayed) heart pose, i.e. from the
     observation itself; they spare learned policies from differencing nearly equal absolute coordinates.
@@ -111,7 +115,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
     Truncation at ``horizon_s`` (default 20 s; reason ``"horizon"``), at the end of a recording
     (``"recording_end"``), or when the simulation goes unstable (``"sim_unstable"``). Termination when the tool
     touches the heart (MuJoCo contact, ``"collision"``) or its position error exceeds ``runaway_distance``
-    (``"runaway"``).
+    (``"runaway"``). ``info["is_success"]`` is True on the last step of an episode that reached its horizon (or the
+    recording's end) without collision, runaway or instability.
 
     ## Arguments
     ``control_freq`` (100 Hz), ``physics_dt`` (0.002 s), ``horizon_s``, ``action_mode``, acceleration and velocity
@@ -299,6 +304,9 @@ class BeatingHeartEnv(MujocoTaskEnv):
         if end is not None and self.data.time >= end - 1e-9:
             return "recording_end"
         return super()._truncation_reason()
+
+    def _episode_succeeded(self, info: dict, reason: str) -> bool:
+        return reason in ("horizon", "recording_end")
 
     def _unstable_info(self) -> dict:
         return {"phase_source": dict(self.signals.phase_source)}

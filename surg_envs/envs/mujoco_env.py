@@ -56,8 +56,9 @@ class MujocoTaskEnv(gym.Env):
 
     Subclasses call ``super().__init__(xml_name, ...)``, set ``self.layout`` (an :class:`ObsLayout`),
     ``self.rewards`` (:class:`RewardTerms`), ``self.horizon_s`` and the spaces, and implement the hooks.
-    Every ``info`` carries ``reward_terms``, ``reward_weights``, ``termination_reason``, ``sim_unstable`` and
-    ``n_clipped_actions``. A step whose physics goes unstable ends the episode (truncated) with the last valid
+    Every ``info`` carries ``reward_terms``, ``reward_weights``, ``termination_reason``, ``sim_unstable``,
+    ``n_clipped_actions`` and ``is_success`` (True only on the last step of a successful episode), with the same
+    keys at reset, at every step and on an unstable step. A step whose physics goes unstable ends the episode (truncated) with the last valid
     observation, reward 0 and ``termination_reason = "sim_unstable"``.
     """
 
@@ -111,7 +112,7 @@ class MujocoTaskEnv(gym.Env):
         obs = self._observation()
         info = self._info()
         info.update(reward_terms=self.rewards.zero_terms(), reward_weights=dict(self.rewards.weights),
-                    termination_reason="", n_clipped_actions=self._n_clipped)
+                    termination_reason="", n_clipped_actions=self._n_clipped, is_success=False)
         self._last_obs, self._last_info = obs, info
         return obs, info
 
@@ -131,9 +132,15 @@ class MujocoTaskEnv(gym.Env):
             reason = self._truncation_reason()
             truncated = bool(reason)
         info.update(reward_terms=terms, reward_weights=dict(self.rewards.weights), termination_reason=reason,
-                    n_clipped_actions=self._n_clipped)
+                    n_clipped_actions=self._n_clipped,
+                    is_success=bool(truncated and self._episode_succeeded(info, reason)))
         self._last_obs, self._last_info = obs, info
         return obs, reward, terminated, truncated, info
+
+    def _episode_succeeded(self, info: dict, reason: str) -> bool:
+        """Whether an episode that ends now, truncated for ``reason``, counts as a success
+        (``info["is_success"]``, read by SB3 and rl-zoo3 at episode end; False on every other step)."""
+        return False
 
     def _truncation_reason(self) -> str:
         """``"horizon"`` once ``horizon_s`` of simulated time have passed; subclasses may add reasons."""
@@ -143,7 +150,7 @@ class MujocoTaskEnv(gym.Env):
         """The physics blew up: end the episode with the last valid observation, reward 0 and a flag."""
         info = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._last_info.items()}
         info.update(sim_unstable=True, termination_reason="sim_unstable", reward_terms=self.rewards.zero_terms(),
-                    reward_weights=dict(self.rewards.weights), n_clipped_actions=self._n_clipped,
+                    reward_weights=dict(self.rewards.weights), n_clipped_actions=self._n_clipped, is_success=False,
                     **self._unstable_info())
         return self._last_obs.copy(), 0.0, False, True, info
 

@@ -41,7 +41,8 @@ class TrocarTeleopEnv(MujocoTaskEnv):
     ``info["n_clipped_actions"]``; NaN or infinite actions raise ``ValueError``.
 
     ## Observation space
-    ``Box(float32)`` of 29 elements (31 with ``privileged=True``); slices in ``policy_params()["obs_layout"]`` (declared once in ``self.layout``):
+    ``Box(float32)`` of 29 elements (31 with ``privileged=True``); slices in
+    ``policy_params()["obs_layout"]`` (declared once, in ``self.layout``):
 
     | index | name | unit | frame / meaning |
     |-------|------|------|-----------------|
@@ -86,6 +87,8 @@ class TrocarTeleopEnv(MujocoTaskEnv):
     * Termination when the lateral force exceeds ``hard_force_limit`` (``"lateral_force_limit"``), a joint comes
       within 0.01 rad of its limit (``"joint_limit"``), the arm nears a singularity (``|det J_N|`` below 5 % of its
       home value, ``"singularity"``) or the depth leaves [0.01, 0.39] m (``"depth_limit"``).
+    * ``info["is_success"]`` is True on the last step of an episode that reached ``horizon_s`` with no step above
+      ``force_limit``.
 
     ## Arguments
     ``control_freq`` (Hz, default 100; its period must be an integer multiple of ``physics_dt``),
@@ -240,6 +243,9 @@ class TrocarTeleopEnv(MujocoTaskEnv):
     def _reward_terms(self, info: dict, terminated: bool) -> dict[str, float]:
         e = (self._achieved - self._w_active) * self._inv_tracking_scale
         return {"alive": 1.0, "tracking": float(e @ e) * 0.25, **self.arm.reward_terms(self._action)}
+
+    def _episode_succeeded(self, info: dict, reason: str) -> bool:
+        return reason == "horizon" and self._success
 
     def _unstable_info(self) -> dict:
         return {"success": self._success, "executed_command": self._w_active.copy()}
