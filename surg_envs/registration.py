@@ -62,6 +62,19 @@ ENVS: tuple[EnvEntry, ...] = (
         entry_point="surg_envs.envs.trocar_teleop:TrocarTeleopEnv",
         description="Follow a surgeon's 4-DOF command through a compliant trocar while keeping the lateral "
                     "trocar force near zero; penetration depth unknown (Krupa et al.).",
+        kwargs=MappingProxyType({"port_placement": "legacy", "rigid_closure": False, "closure_limit_m": None,
+                                 "payload_compensation": False, "joint_position_noise_std": 0.0,
+                                 "joint_velocity_noise_std": 0.0}),
+        recorder="surg_envs.metrics.trocar:TrocarRecorder",
+        key_metrics=_TROCAR_METRICS,
+        policies=_TROCAR_POLICIES,
+        reference_policy="hybrid_ls",
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/TrocarTeleop-v1",
+        entry_point="surg_envs.envs.trocar_teleop:TrocarTeleopEnv",
+        description="TrocarTeleop with the port placed at random relative to the robot base (the depth is truly "
+                    "unknown), base-frame tool poses, a rigid trocar closure and a closure-error end.",
         recorder="surg_envs.metrics.trocar:TrocarRecorder",
         key_metrics=_TROCAR_METRICS,
         policies=_TROCAR_POLICIES,

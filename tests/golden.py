@@ -22,6 +22,7 @@ SEEDS = (0, 1, 2)
 #: the policies recorded per env id: zero, random and the paper's reference controller
 POLICIES = {
     "SurgEnvs/TrocarTeleop-v0": ("zero", "random", "hybrid_ls"),
+    "SurgEnvs/TrocarTeleop-v1": ("zero", "random", "hybrid_ls"),
     "SurgEnvs/BeatingHeart-v0": ("zero", "random", "duindam_sastry"),
 }
 

@@ -4,4 +4,5 @@
 # full: the n_timesteps of configs/agents/<algo>.yml.
 small:
   SurgEnvs/TrocarTeleop-v0: {ppo: 400000, sac: 30000, td3: 30000}
+  SurgEnvs/TrocarTeleop-v1: {ppo: 400000, sac: 30000, td3: 30000}
   SurgEnvs/BeatingHeart-v0: {ppo: 300000, sac: 25000, td3: 25000}

@@ -1,7 +1,7 @@
 # PPO hyperparameters per env, rl-baselines3-zoo format (usable with
 # `python -m rl_zoo3.train --algo ppo --env <id> --gym-packages surg_envs --conf-file configs/agents/ppo.yml`).
 # n_timesteps is the `full` budget; configs/agents/budgets.yml holds the `small` one.
-SurgEnvs/TrocarTeleop-v0:
+SurgEnvs/TrocarTeleop-v0: &trocar_teleop
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
   normalize: true
@@ -15,6 +15,9 @@ SurgEnvs/TrocarTeleop-v0:
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs: "dict(log_std_init=-2.0, net_arch=[64, 64])"
+
+# v1 trains with the same hyperparameters
+SurgEnvs/TrocarTeleop-v1: *trocar_teleop
 
 SurgEnvs/BeatingHeart-v0:
   n_timesteps: !!float 2e6

@@ -1,5 +1,5 @@
 # SAC hyperparameters per env, rl-baselines3-zoo format (see ppo.yml).
-SurgEnvs/TrocarTeleop-v0:
+SurgEnvs/TrocarTeleop-v0: &trocar_teleop
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
   normalize: true
@@ -12,6 +12,9 @@ SurgEnvs/TrocarTeleop-v0:
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[64, 64])"
+
+# v1 trains with the same hyperparameters
+SurgEnvs/TrocarTeleop-v1: *trocar_teleop
 
 SurgEnvs/BeatingHeart-v0:
   n_timesteps: !!float 3e5

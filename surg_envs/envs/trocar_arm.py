@@ -18,11 +18,27 @@ import mujoco
 import numpy as np
 
 from surg_envs.envs.obs_layout import ObsBlock, symmetric
-from surg_envs.models.trocar import SHAFT_LENGTH, TrocarPhysics
+from surg_envs.geometry import se3
+from surg_envs.models.trocar import HOME_TIP_ROTATION, SHAFT_LENGTH, TrocarPhysics
 from surg_envs.sensors.ft_sensor import FTSensorModel
-from surg_envs.validation import check_choice, check_number, check_positive, check_range_pair
+from surg_envs.validation import check_choice, check_number, check_positive, check_range_pair, check_vector
 
 ACTION_MODES = ("tip_twist", "joint_velocity")
+PORT_PLACEMENTS = ("random", "legacy")
+#: where the instrument tip starts, in the robot base frame (m): the surgical team places the patient and the cart
+#: so that the instrument works in the middle of the arm's workspace; the port then lies d behind the tip along
+#: the shaft, so neither the tip's start nor the arm's joints say anything about the depth d
+TIP_START_RANGE = ((0.56, 0.64), (-0.06, 0.06), (0.11, 0.19))
+MAX_SHAFT_TILT_DEG = 15.0  # initial shaft tilt from the vertical, drawn uniformly in [0, max], azimuth uniform
+#: rotational inertia (kg m^2) given to the trocar sleeve and follower with ``rigid_closure``: it makes the weld that
+#: closes the chain stiff in rotation (its stiffness scales with the inertia it acts on; the 1e-5 of the legacy
+#: model let the shaft drift by f d^2 / 310 N m through the trocar), while its inertial torque at the command's
+#: angular accelerations (< 1 rad/s^2) stays below 2e-3 N m
+RIGID_SLEEVE_INERTIA = 2e-3
+CLOSURE_LIMIT_M = 1e-3  # a closure error above this ends the episode ("trocar_closure")
+#: encoder noise (std) of the joint readings: a 20-bit encoder quantises to 6e-6 rad, differentiated at 100 Hz
+JOINT_POSITION_NOISE = 2e-6  # rad
+JOINT_VELOCITY_NOISE = 2e-4  # rad/s
 DEPTH_VALID = (0.02, 0.38)  # keeps the incision on the 40 cm shaft with margin (m)
 STIFFNESS_VALID = (1.0, 1e5)  # N/m
 FT_RANGE = np.array([100.0] * 3 + [10.0] * 3)  # sensor saturation (N, N m)
@@ -38,11 +54,36 @@ ARM_KWARGS = dict(
     trocar_friction=0.0, action_mode="tip_twist", max_linear_velocity=0.05, max_angular_velocity=0.35,
     ft_force_noise_std=0.05, ft_torque_noise_std=0.005, ft_force_bias=0.0, ft_torque_bias=0.0,
     ft_bias_random_std=0.0, ft_gravity_compensation=True, force_limit=5.0, hard_force_limit=20.0,
+    port_placement="random", port_position=None, tip_start_range=TIP_START_RANGE, shaft_tilt_deg=None,
+    max_shaft_tilt_deg=MAX_SHAFT_TILT_DEG, rigid_closure=True, closure_limit_m=CLOSURE_LIMIT_M,
+    payload_compensation=True, joint_position_noise_std=JOINT_POSITION_NOISE,
+    joint_velocity_noise_std=JOINT_VELOCITY_NOISE,
 )
+
 
 
 class TrocarArm:
     """The arm, its F/T sensor and the trocar port of one env (composition, not a base class).
+
+    Port placement (``port_placement="random"``, the default): the incision's position relative to the robot base
+    is unknown to the robot, as in an operating room. Each episode draws the instrument tip's start in the robot
+    base frame uniformly from ``tip_start_range``, the shaft's tilt from the vertical uniformly from
+    ``[0, max_shaft_tilt_deg]`` (azimuth uniform) unless ``shaft_tilt_deg`` is given, and the depth ``d``; the port
+    lies ``d`` behind the tip along the shaft, and the robot base is placed accordingly relative to the patient (the
+    patient, the incision and the cameras stay put in the world). With ``port_position`` (the incision in the base
+    frame, m) the port is fixed instead and the tip starts ``d`` beyond it. Tool poses in the observation are in
+    the robot base frame. ``port_placement="legacy"`` (the v0 envs) keeps the base fixed with the incision at
+    (0.6, 0, 0.30) m in the base frame ((0, 0, 0.30) in the world), the shaft vertical, and world-frame poses.
+
+    Closure: with ``rigid_closure`` the trocar chain's weld is stiff in rotation (``RIGID_SLEEVE_INERTIA``), so the
+    shaft stays within a fraction of a millimetre of the incision up to ``hard_force_limit``; a closure error above
+    ``closure_limit_m`` ends the episode (reason ``"trocar_closure"``).
+
+    Payload and encoders: with ``payload_compensation`` the robot controller compensates the instrument's known
+    weight at the joints, as an industrial controller's payload setting does (the link weights always are), so the
+    servos do not sag under the tool and load the wall at rest; the F/T sensor still carries the weight, which its
+    tare removes (``ft_gravity_compensation``). Joint readings carry encoder noise (``joint_position_noise_std``,
+    ``joint_velocity_noise_std``). The episode starts at rest: joint velocities are zeroed after the settle.
 
     Args: the keys of :data:`ARM_KWARGS` (documented in the envs' Arguments tables), and the env's
     ``model``/``data``.
@@ -51,7 +92,9 @@ class TrocarArm:
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, *, depth, depth_range, stiffness,
                  stiffness_range, wall_damping, trocar_friction, action_mode, max_linear_velocity,
                  max_angular_velocity, ft_force_noise_std, ft_torque_noise_std, ft_force_bias, ft_torque_bias,
-                 ft_bias_random_std, ft_gravity_compensation, force_limit, hard_force_limit):
+                 ft_bias_random_std, ft_gravity_compensation, force_limit, hard_force_limit, port_placement,
+                 port_position, tip_start_range, shaft_tilt_deg, max_shaft_tilt_deg, rigid_closure, closure_limit_m,
+                 payload_compensation, joint_position_noise_std, joint_velocity_noise_std):
         self.fixed_depth = None if depth is None else check_number("depth", depth, *DEPTH_VALID)
         self.depth_range = check_range_pair("depth_range", depth_range, *DEPTH_VALID)
         self.fixed_stiffness = None if stiffness is None else check_number("stiffness", stiffness, *STIFFNESS_VALID)
@@ -67,8 +110,31 @@ class TrocarArm:
         self.force_limit = check_positive("force_limit", force_limit)
         self.hard_force_limit = check_number("hard_force_limit", hard_force_limit, self.force_limit, 1e4)
         self.twist_scale = np.array([self.max_linear_velocity] * 3 + [self.max_angular_velocity] * 3)
+        self.port_placement = check_choice("port_placement", port_placement, PORT_PLACEMENTS)
+        self.port_position = None if port_position is None else check_vector("port_position", port_position, 3,
+                                                                                -2.0, 2.0)
+        self.tip_start_range = [check_range_pair(f"tip_start_range[{i}]", r, -2.0, 2.0)
+                                for i, r in enumerate(_pairs("tip_start_range", tip_start_range))]
+        self.max_shaft_tilt = check_number("max_shaft_tilt_deg", max_shaft_tilt_deg, 0.0, 30.0) * math.pi / 180
+        self.fixed_tilt = None if shaft_tilt_deg is None else \
+            check_number("shaft_tilt_deg", shaft_tilt_deg, 0.0, 30.0) * math.pi / 180
+        self.rigid_closure = bool(rigid_closure)
+        self.closure_limit = None if closure_limit_m is None else \
+            check_number("closure_limit_m", closure_limit_m, 1e-5, 0.05)
+        self.payload_compensation = bool(payload_compensation)
+        self.joint_position_noise_std = check_number("joint_position_noise_std", joint_position_noise_std, 0.0, 0.01)
+        self.joint_velocity_noise_std = check_number("joint_velocity_noise_std", joint_velocity_noise_std, 0.0, 1.0)
         self._quat = np.zeros(4)
+        if self.payload_compensation:
+            model.body_gravcomp[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "instrument")] = 1.0
+        if self.rigid_closure:
+            for body in ("trocar_sleeve", "trocar_follower"):
+                model.body_inertia[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)] = RIGID_SLEEVE_INERTIA
+            mujoco.mj_setConst(model, data)
         self.bind(model, data)
+        self._base_bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "arm_base")
+        self._base_home = model.body_pos[self._base_bid].copy()
+        self.base_position = self._base_home.copy()
         # home manipulability, for the singularity test
         p = self.physics
         p.place(0.5 * sum(self.depth_range))
@@ -102,13 +168,35 @@ class TrocarArm:
         g = rng.uniform(*self.stiffness_range) if g is None else check_number("stiffness", g, *STIFFNESS_VALID)
         p = self.physics
         p.set_wall(g, self.wall_damping, self.trocar_friction)
-        p.place(depth)
+        if self.port_placement == "legacy":
+            p.place(depth)
+        else:
+            tip_rot = self._draw_tip_rotation(rng)
+            if self.port_position is None:
+                tip_base = np.array([rng.uniform(lo, hi) for lo, hi in self.tip_start_range])
+                port_base = tip_base - depth * tip_rot[:, 2]
+            else:
+                port_base = self.port_position
+            self.base_position = p.incision_rest - port_base
+            model.body_pos[self._base_bid] = self.base_position
+            p.place(depth, tip_rot)
         settle(int(round(SETTLE_S / model.opt.timestep)))
+        if self.port_placement != "legacy":
+            p.data.qvel[:] = 0.0  # at rest (the settle leaves ~1e-8 rad/s of numerical motion)
+            mujoco.mj_forward(model, p.data)
         p.data.time = 0.0
         self.ft_sensor.reset(rng)
         self.prev_action = np.zeros(6)
         self.saturated = False
         self.measure()
+
+    def _draw_tip_rotation(self, rng: np.random.Generator) -> np.ndarray:
+        """The tool frame F_c at the start: the home orientation (z_c straight down) tilted about a horizontal
+        axis of uniform azimuth by ``shaft_tilt_deg`` or a uniform draw in ``[0, max_shaft_tilt_deg]``."""
+        azimuth = rng.uniform(0.0, 2 * math.pi)
+        tilt = rng.uniform(0.0, self.max_shaft_tilt) if self.fixed_tilt is None else self.fixed_tilt
+        axis = np.array([math.cos(azimuth), math.sin(azimuth), 0.0])
+        return se3.exp_so3(axis * tilt) @ HOME_TIP_ROTATION
 
     def apply(self, a: np.ndarray) -> None:
         """Send a normalised action: a tip twist in F_c (through ``J_N^{-1}``) or joint velocities. Joint
@@ -145,7 +233,7 @@ class TrocarArm:
             ObsBlock("joint_pos", 6, p.joint_range[:, 0].tolist(), p.joint_range[:, 1].tolist(), "rad",
                      "arm joints j1..j6"),
             symmetric("joint_vel", 6, vlim, "rad/s", "arm joints"),
-            symmetric("tip_pos", 3, 2.0, "m", "tool tip O_c in the world frame"),
+            symmetric("tip_pos", 3, 2.0, "m", "tool tip O_c in the robot base frame (v0: the world frame)"),
             symmetric("tip_quat", 4, 1.0, "-", "orientation (w, x, y, z) of F_c in the world, w >= 0"),
         ]
 
@@ -159,11 +247,17 @@ class TrocarArm:
         obs[slices["ft_force"]] = reading[:3]
         obs[slices["ft_torque"]] = reading[3:]
 
-    def write_kinematics(self, obs: np.ndarray, slices: dict) -> None:
+    def write_kinematics(self, obs: np.ndarray, slices: dict, rng: np.random.Generator) -> None:
         p, d = self.physics, self.physics.data
         obs[slices["joint_pos"]] = p.joint_positions()
         obs[slices["joint_vel"]] = p.joint_velocities()
-        obs[slices["tip_pos"]] = d.site_xpos[p.tip_sid]
+        if self.joint_position_noise_std > 0:
+            obs[slices["joint_pos"]] += rng.normal(0.0, self.joint_position_noise_std, 6)
+        if self.joint_velocity_noise_std > 0:
+            obs[slices["joint_vel"]] += rng.normal(0.0, self.joint_velocity_noise_std, 6)
+        # legacy: world frame; random placement: the robot base frame (the base is translated, not rotated)
+        obs[slices["tip_pos"]] = d.site_xpos[p.tip_sid] if self.port_placement == "legacy" else \
+            d.site_xpos[p.tip_sid] - self.base_position
         quat = self._quat
         mujoco.mju_mat2Quat(quat, d.site_xmat[p.tip_sid])
         obs[slices["tip_quat"]] = quat if quat[0] >= 0 else -quat
@@ -174,9 +268,11 @@ class TrocarArm:
 
     # ----------------------------------------------------- task interface
     def termination_reason(self) -> str:
-        """``lateral_force_limit``, ``joint_limit``, ``depth_limit``, ``singularity`` or ``""``."""
+        """``trocar_closure``, ``lateral_force_limit``, ``joint_limit``, ``depth_limit``, ``singularity`` or ``""``."""
         p = self.physics
         q = p.joint_positions()
+        if self.closure_limit is not None and not p.closure_error() <= self.closure_limit:
+            return "trocar_closure"
         if self.lateral > self.hard_force_limit:
             return "lateral_force_limit"
         if (q < self._q_low).any() or (q > self._q_high).any():
@@ -219,3 +315,13 @@ class TrocarArm:
             "shaft_length": SHAFT_LENGTH,
             "force_limit": self.force_limit,
         }
+
+
+def _pairs(name: str, value) -> list:
+    try:
+        pairs = [tuple(v) for v in value]
+    except TypeError:
+        pairs = []
+    if len(pairs) != 3:
+        raise ValueError(f"{name} must be three (low, high) pairs (x, y, z in the robot base frame, m), got {value!r}")
+    return pairs

@@ -1,4 +1,4 @@
-"""SurgEnvs/TrocarTeleop-v0: trocar-constrained teleoperation with lateral force sensing."""
+"""SurgEnvs/TrocarTeleop-v0/-v1: trocar-constrained teleoperation with lateral force sensing."""
 
 from __future__ import annotations
 
@@ -9,7 +9,16 @@ from gymnasium import spaces
 
 from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.envs.obs_layout import ObsLayout, symmetric
-from surg_envs.envs.trocar_arm import ARM_KWARGS, REWARD_WEIGHTS, TrocarArm
+from surg_envs.envs.trocar_arm import (
+    ARM_KWARGS,
+    CLOSURE_LIMIT_M,
+    JOINT_POSITION_NOISE,
+    JOINT_VELOCITY_NOISE,
+    MAX_SHAFT_TILT_DEG,
+    REWARD_WEIGHTS,
+    TIP_START_RANGE,
+    TrocarArm,
+)
 from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.tasks.surgeon_commands import PROFILES, SurgeonCommand
 from surg_envs.validation import check_choice, check_number, check_positive, check_vector
@@ -51,8 +60,8 @@ class TrocarTeleopEnv(MujocoTaskEnv):
     | 6-9   | ``command`` W* = (d_dot*, omega_x*, omega_y*, omega_z*) | m/s, rad/s | F_c; the command to execute during the next step |
     | 10-15 | ``joint_pos`` | rad | arm joints j1..j6 |
     | 16-21 | ``joint_vel`` | rad/s | arm joints |
-    | 22-24 | ``tip_pos`` | m | tool tip O_c in the world frame (incision at rest at (0, 0, 0.30)) |
-    | 25-28 | ``tip_quat`` (w, x, y, z) | - | orientation of F_c in the world, w >= 0 |
+    | 22-24 | ``tip_pos`` | m | tool tip O_c in the robot base frame (v0: the world frame, incision at rest at (0, 0, 0.30)) |
+    | 25-28 | ``tip_quat`` (w, x, y, z) | - | orientation of F_c in the robot base frame (= the world's axes), w >= 0 |
     | 29    | ``true_depth`` d (privileged only) | m | incision point to tool tip |
     | 30    | ``true_stiffness`` g (privileged only) | N/m | wall lateral stiffness |
 
@@ -76,15 +85,21 @@ class TrocarTeleopEnv(MujocoTaskEnv):
     ``closure_error_m``, ``termination_reason``, ``sim_unstable``, ``n_clipped_actions``.
 
     ## Starting state
-    The instrument stands straight down through the incision at rest (F_c: z_c down, x_c along -x of the world),
-    the depth ``d`` drawn uniformly from ``depth_range`` and the stiffness ``g`` from ``stiffness_range`` through
-    ``np_random`` unless ``depth``/``stiffness`` are given (or passed in ``reset(options={...})``). The arm pose is
-    solved by inverse kinematics.
+    The instrument goes through the incision at rest, the depth ``d`` drawn uniformly from ``depth_range`` and the
+    stiffness ``g`` from ``stiffness_range`` through ``np_random`` unless ``depth``/``stiffness`` are given (or passed
+    in ``reset(options={...})``). v1: the port's position relative to the robot base is unknown to the robot: the
+    tip starts in ``tip_start_range`` (robot base frame) with the shaft tilted from the vertical by up to
+    ``max_shaft_tilt_deg`` (or ``shaft_tilt_deg``), the port ``d`` behind it along the shaft, or at ``port_position``
+    when given (see ``surg_envs/envs/trocar_arm.py``); the controller compensates the instrument's weight
+    (``payload_compensation``) and the episode starts at rest. v0: the incision at (0, 0, 0.30) m in the world,
+    the tool straight down (F_c: z_c down, x_c along -x of the world). The arm pose is solved by inverse
+    kinematics.
 
     ## Episode end
     * Truncation at ``horizon_s`` seconds of simulated time (reason ``"horizon"``), or when the simulation goes
       unstable (``info["sim_unstable"] = True``, reason ``"sim_unstable"``; the last valid observation is returned).
-    * Termination when the lateral force exceeds ``hard_force_limit`` (``"lateral_force_limit"``), a joint comes
+    * Termination when the trocar chain's closure error exceeds ``closure_limit_m`` (1 mm, v1; ``"trocar_closure"``,
+      ``info["closure_error_m"]``), the lateral force exceeds ``hard_force_limit`` (``"lateral_force_limit"``), a joint comes
       within 0.01 rad of its limit (``"joint_limit"``), the arm nears a singularity (``|det J_N|`` below 5 % of its
       home value, ``"singularity"``) or the depth leaves [0.01, 0.39] m (``"depth_limit"``).
     * ``info["is_success"]`` is True on the last step of an episode that reached ``horizon_s`` with no step above
@@ -100,11 +115,20 @@ class TrocarTeleopEnv(MujocoTaskEnv):
     ``action_mode``, ``max_linear_velocity`` (0.05 m/s), ``max_angular_velocity`` (0.35 rad/s),
     ``ft_force_noise_std`` (0.05 N), ``ft_torque_noise_std`` (0.005 N m), ``ft_force_bias``, ``ft_torque_bias``,
     ``ft_bias_random_std``, ``ft_gravity_compensation`` (True), ``force_limit`` (5 N, the cost threshold),
-    ``hard_force_limit`` (20 N), ``reward_weights``, ``privileged`` (False), ``render_mode`` (``rgb_array`` or
+    ``hard_force_limit`` (20 N), ``port_placement`` (``random``; v0 ``legacy``), ``port_position`` (None: drawn),
+    ``tip_start_range`` (m, base frame, ((0.56, 0.64), (-0.06, 0.06), (0.11, 0.19))), ``shaft_tilt_deg`` (None:
+    drawn), ``max_shaft_tilt_deg`` (15), ``rigid_closure`` (True; v0 False), ``closure_limit_m`` (0.001; v0 None),
+    ``payload_compensation`` (True; v0 False), ``joint_position_noise_std`` (2e-6 rad; v0 0),
+    ``joint_velocity_noise_std`` (2e-4 rad/s; v0 0), ``reward_weights``, ``privileged`` (False), ``render_mode``
+    (``rgb_array`` or
     ``depth_array``), ``width``/``height`` (640x480), ``camera`` (``overview`` or ``laparoscope``).
 
     ## Version history
-    * v0: initial release.
+    * v1: the depth is truly unknown (random port placement relative to the robot base, tilted start, poses in
+      the base frame, payload compensation, encoder noise; a linear regression from the first observations to
+      ``d`` explains < 10 % of its variance, ``tests/test_trocar_v1.py``); the trocar closure is rigid (within
+      0.3 mm up to 20 N at every depth) and its failure ends the episode (``"trocar_closure"``).
+    * v0: initial release (kept frozen: its registration row passes the legacy arm kwargs).
     """
 
     def __init__(
@@ -134,6 +158,16 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         ft_gravity_compensation: bool = True,
         force_limit: float = 5.0,
         hard_force_limit: float = 20.0,
+        port_placement: str = "random",
+        port_position: tuple[float, float, float] | None = None,
+        tip_start_range=TIP_START_RANGE,
+        shaft_tilt_deg: float | None = None,
+        max_shaft_tilt_deg: float = MAX_SHAFT_TILT_DEG,
+        rigid_closure: bool = True,
+        closure_limit_m: float | None = CLOSURE_LIMIT_M,
+        payload_compensation: bool = True,
+        joint_position_noise_std: float = JOINT_POSITION_NOISE,
+        joint_velocity_noise_std: float = JOINT_VELOCITY_NOISE,
         reward_weights: dict[str, float] | None = None,
         privileged: bool = False,
         width: int = 640,
@@ -219,7 +253,7 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         obs = np.empty(self.layout.size, dtype=np.float32)
         self.arm.write_sensor(obs, sl, self.np_random)
         obs[sl["command"]] = self._w_star
-        self.arm.write_kinematics(obs, sl)
+        self.arm.write_kinematics(obs, sl, self.np_random)
         if self.privileged:
             self.arm.write_privileged(obs, sl)
         np.clip(obs, self.layout.low, self.layout.high, out=obs)
