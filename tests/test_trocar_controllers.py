@@ -69,18 +69,33 @@ def _policy(env, name, **kw):
     return make_policy(name, ENV_ID, env.observation_space, env.action_space, env.unwrapped.policy_params(), **kw)
 
 
-def test_policies_see_only_observations_and_are_deterministic():
+@pytest.mark.parametrize("env_id", ["SurgEnvs/TrocarTeleop-v0", "SurgEnvs/TrocarTeleop-v1"])
+@pytest.mark.parametrize("name", ["hybrid_constant", "hybrid_ls", "hybrid_adaptive"])
+def test_policies_see_only_observations(env_id, name):
+    """A policy built from an env with other hidden state (depth, stiffness, port placement) and fed the same
+    observations acts identically: nothing it acts on comes from the simulator but the observation and the static
+    policy_params()."""
     cfg = load_config("trocar/krupa_fig3_scenario1")
-    env = gym.make(ENV_ID, **cfg["env_kwargs"])
-    pol = _policy(env, "hybrid_ls", d0=0.3)
-    obs, _ = env.reset(seed=0)
-    pol.reset(seed=0)
-    a1 = [pol.act(obs) for _ in range(3)]
-    pol.reset(seed=0)
-    a2 = [pol.act(obs) for _ in range(3)]
-    np.testing.assert_array_equal(a1, a2)
+    env_a = gym.make(env_id, **cfg["env_kwargs"])
+    obs_seq = [env_a.reset(seed=0)[0]]
+    pol_a = _policy(env_a, name, d0=0.3)
+    pol_a.reset(seed=0)
+    actions_a = []
+    for _ in range(150):
+        actions_a.append(pol_a.act(obs_seq[-1]))
+        obs_seq.append(env_a.step(actions_a[-1])[0])
+    hidden = {**cfg["env_kwargs"], "depth": 0.3, "stiffness": 900.0}
+    env_b = gym.make(env_id, **hidden)
+    env_b.reset(seed=5)
+    env_b.unwrapped.data.qvel[:] += 0.01  # simulator internals differ too
+    pol_b = _policy(env_b, name, d0=0.3)
+    pol_b.reset(seed=0)
+    actions_b = [pol_b.act(o) for o in obs_seq[:-1]]
+    np.testing.assert_array_equal(np.array(actions_a), np.array(actions_b))
+    # and the estimate moved: the check is not passing on a policy that ignores its input
+    assert pol_a.estimates["d_hat"] != 0.3 or name == "hybrid_constant"
     with pytest.raises(TypeError):
-        pol.estimates["d_hat"] = 1.0  # read-only view
+        pol_a.estimates["d_hat"] = 1.0  # read-only view
 
 
 def test_policy_errors():
@@ -96,16 +111,17 @@ def test_policy_errors():
         _policy(env_j, "hybrid_ls")
 
 
-def test_fig3_scenario1_qualitative_outcome():
+@pytest.mark.parametrize("env_id", krupa_fig3.ENV_IDS)
+def test_fig3_scenario1_qualitative_outcome(env_id):
     """Krupa et al. Fig. 3, first column: LS and adaptive keep the force under 2 N and under half of the constant
-    case, and their d_hat ends within 10 % of d."""
+    case, and their d_hat ends within 10 % of d (v1: with the port at a random place and the shaft tilted)."""
     result = krupa_fig3.run(episodes=1, seed=0, progress=False, scenarios=krupa_fig3.SCENARIOS[:1],
-                            which=("constant", "least squares", "adaptive"))
+                            which=("constant", "least squares", "adaptive (oracle g)"), env_id=env_id)
     scn = krupa_fig3.SCENARIOS[0]
-    tr = {label: result["traces"][(scn, label)] for label in ("constant", "least squares", "adaptive")}
+    tr = {label: result["traces"][(scn, label)] for label in ("constant", "least squares", "adaptive (oracle g)")}
     f_const = krupa_fig3.max_force(tr["constant"])
     assert 3.0 < f_const < 8.0  # a few newtons, as in the paper (about +-5 N)
-    for label in ("least squares", "adaptive"):
+    for label in ("least squares", "adaptive (oracle g)"):
         f = krupa_fig3.max_force(tr[label])
         assert f < 2.0 and f < 0.5 * f_const, (label, f, f_const)
         d = tr[label]["depth"][-1]

@@ -159,7 +159,15 @@ def cmd_reproduce(args) -> int:
     if args.episodes < 1:
         raise CLIError(f"--episodes must be a positive integer, got {args.episodes}")
     mod = importlib.import_module(REPRODUCTIONS[args.name])
-    result = mod.run_cli(episodes=args.episodes, seed=args.seed, robustness=args.robustness, progress=not args.quiet)
+    extra = {}
+    if args.env is not None:
+        envs = getattr(mod, "ENV_IDS", ())
+        if args.env not in envs:
+            raise CLIError(f"--env for {args.name} must be one of {', '.join(envs) or '(none: fixed env)'}, "
+                           f"got {args.env!r}")
+        extra["env_id"] = args.env
+    result = mod.run_cli(episodes=args.episodes, seed=args.seed, robustness=args.robustness, progress=not args.quiet,
+                         **extra)
     paths = mod.write(result, args.out)
     print(mod.markdown_table(result))
     for kind, path in paths.items():
@@ -328,6 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=3, help="episodes (noise seeds) per cell")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--robustness", action="store_true", help="add the robustness rows (noise, friction, g and d)")
+    p.add_argument("--env", default=None, help="env version to reproduce on, where the reproduction offers several "
+                                               "(krupa-fig3: SurgEnvs/TrocarTeleop-v0 (default) or -v1)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_reproduce)
 

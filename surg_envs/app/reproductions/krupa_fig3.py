@@ -3,7 +3,13 @@
 Conditions (Sec. 1.3): square-wave omega_x*, omega_y* of +-1.5 deg/s; scenario 1: d = 0.1 m, d0 = 0.3 m;
 scenario 2: d = 0.2 m, d0 = 0.02 m (``configs/trocar/krupa_fig3_scenario{1,2}.yaml``). The same wall and the
 same controller gains are used for every strategy (README, "Trocar: physical parameters and gains"). The adaptive
-strategy of the figure is Eq. 17 with the wall stiffness known; the table adds Eq. 19 (stiffness unknown).
+strategy of the figure is Eq. 17 with the wall stiffness known, as the paper assumes: the simulator's exact ``g``
+is handed to the controller, an oracle input, labelled so in the table; the rows with ``g`` off by +-30 % show what
+a realistic prior gives. The table adds Eq. 19 (stiffness unknown).
+
+``env_id`` chooses the env version: ``SurgEnvs/TrocarTeleop-v0`` (the configs' default; the incision fixed in the
+world) or ``-v1`` (the port placed at random relative to the robot base, the shaft tilted at the start, a rigid
+closure); the outputs of a non-default version carry its suffix (``krupa_fig3_v1.*``).
 
 Robustness rows (``robustness=True``) rerun scenario 1 under harder conditions with the controllers unchanged
 (d0 = 0.3 m; Eq. 17 still assumes g = 500 N/m): F/T noise and bias, axial trocar friction with an insertion
@@ -23,7 +29,8 @@ from surg_envs.results import machine_info, package_versions
 from surg_envs.results import write_record
 
 SCENARIOS = ("trocar/krupa_fig3_scenario1", "trocar/krupa_fig3_scenario2")
-FIGURE_STRATEGIES = ("constant", "least squares", "adaptive")
+ENV_IDS = ("SurgEnvs/TrocarTeleop-v0", "SurgEnvs/TrocarTeleop-v1")
+FIGURE_STRATEGIES = ("constant", "least squares", "adaptive (oracle g)")
 TABLE_METRICS = ("max_lateral_force_N", "rms_lateral_force_N", "final_depth_error_m", "depth_convergence_time_s",
                  "success")
 
@@ -33,7 +40,9 @@ def strategies(stiffness_known: float) -> dict[str, tuple[str, dict]]:
     return {
         "constant": ("hybrid_constant", {}),
         "least squares": ("hybrid_ls", {}),
-        "adaptive": ("hybrid_adaptive", {"g": stiffness_known}),
+        "adaptive (oracle g)": ("hybrid_adaptive", {"g": stiffness_known}),
+        "adaptive, g +30 %": ("hybrid_adaptive", {"g": 1.3 * stiffness_known}),
+        "adaptive, g -30 %": ("hybrid_adaptive", {"g": 0.7 * stiffness_known}),
         "adaptive, g unknown (Eq. 19)": ("hybrid_adaptive", {"g": None}),
     }
 
@@ -59,12 +68,19 @@ def _run(env_id, env_kwargs, policy, policy_kwargs, episodes, seed, progress):
                     policy_params=policy_kwargs, progress=progress)
 
 
+def _config(scn: str, env_id: str | None) -> dict:
+    cfg = load_config(scn)
+    if env_id is not None:
+        cfg["env_id"] = env_id
+    return cfg
+
+
 def run(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True,
-        scenarios=SCENARIOS, which=None) -> dict:
+        scenarios=SCENARIOS, which=None, env_id: str | None = None) -> dict:
     """Run the reproduction; returns rows (metrics aggregates) and the first episode's traces per cell."""
     rows, traces = [], {}
     for scn in scenarios:
-        cfg = load_config(scn)
+        cfg = _config(scn, env_id)
         for label, (policy, extra) in strategies(cfg["env_kwargs"]["stiffness"]).items():
             if which is not None and label not in which:
                 continue
@@ -75,7 +91,7 @@ def run(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bo
                          "per_episode": res["per_episode"]})
             traces[(scn, label)] = res["traces"][0]
     if robustness:
-        cfg = load_config(SCENARIOS[0])
+        cfg = _config(SCENARIOS[0], env_id)
         for cond, override in robustness_conditions().items():
             if cond == "nominal":
                 continue
@@ -90,7 +106,7 @@ def run(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bo
                 rows.append({"scenario": SCENARIOS[0], "condition": cond, "strategy": label, "policy": policy,
                              "policy_kwargs": kw, "env_kwargs": env_kwargs, "aggregate": res["aggregate"],
                              "per_episode": res["per_episode"]})
-    return {"rows": rows, "traces": traces, "episodes": episodes, "seed": seed,
+    return {"env_id": cfg["env_id"], "rows": rows, "traces": traces, "episodes": episodes, "seed": seed,
             "versions": package_versions(), "machine": machine_info()}
 
 
@@ -152,7 +168,7 @@ def plot(result: Mapping, path: str) -> None:
                 h2, l2 = ax2.get_legend_handles_labels()
                 ax.legend(h1 + h2, l1 + l2, loc="upper right", ncol=4, fontsize=8)
         axes[-1, c].set_xlabel("time (s)")
-    fig.suptitle("Krupa et al. Fig. 3 conditions, simulated (SurgEnvs/TrocarTeleop-v0)")
+    fig.suptitle(f"Krupa et al. Fig. 3 conditions, simulated ({result.get('env_id', ENV_IDS[0])})")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -160,7 +176,9 @@ def plot(result: Mapping, path: str) -> None:
 
 def write(result: Mapping, out_dir: str) -> dict[str, str]:
     record = {k: v for k, v in result.items() if k != "traces"}
-    return write_record(out_dir, "krupa_fig3", record, markdown_table(result), lambda path: plot(result, path))
+    env_id = result.get("env_id", ENV_IDS[0])
+    stem = "krupa_fig3" if env_id == ENV_IDS[0] else "krupa_fig3_" + env_id.rsplit("-", 1)[-1]
+    return write_record(out_dir, stem, record, markdown_table(result), lambda path: plot(result, path))
 
 
 def final_depth_errors(tr: Mapping) -> float:
@@ -171,5 +189,6 @@ def max_force(tr: Mapping) -> float:
     return float(np.hypot(tr["f_xy"][:, 0], tr["f_xy"][:, 1]).max())
 
 
-def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:
-    return run(episodes=episodes, seed=seed, robustness=robustness, progress=progress)
+def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True,
+            env_id: str | None = None) -> dict:
+    return run(episodes=episodes, seed=seed, robustness=robustness, progress=progress, env_id=env_id)
