@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from surg_envs.app.cli import main
 from surg_envs.registration import env_ids
 
@@ -12,8 +14,9 @@ def test_bench_quick_mode_writes_json_and_markdown(tmp_path, capsys):
     data = json.loads(js.read_text())
     assert set(data["envs"]) == set(env_ids())
     for r in data["envs"].values():
-        assert r["steps_per_s"]["median"] > 0 and r["raw_physics_steps_per_s"]["median"] > 0
-        assert r["overhead_factor"] > 0
+        # the overhead is the ratio of the two throughputs measured in the same run
+        assert r["overhead_factor"] == pytest.approx(r["raw_physics_steps_per_s"]["median"]
+                                                     / r["steps_per_s"]["median"])
         assert set(r["vector_steps_per_s"]["gymnasium_async"]) == {"1", "2", "4"}
     trocar = data["envs"]["SurgEnvs/TrocarTeleop-v0"]
     assert {"hybrid_constant", "hybrid_ls", "hybrid_adaptive"} <= set(trocar["policy_act_us"])

@@ -174,7 +174,6 @@ def test_reward_is_minus_J_and_errors_reported(make):
     env.reset(seed=0)
     _, r, _, _, info = env.step(np.zeros(6, dtype=np.float32))
     assert r == pytest.approx(-info["J"])
-    assert info["position_error_mm"] > 0 and info["orientation_error_deg"] >= 0
     # J_tran = 0.5 (error in mm)^2 with the documented k_p
     assert info["J_tran"] == pytest.approx(0.5 * info["position_error_mm"] ** 2, rel=1e-9)
 

@@ -95,9 +95,10 @@ def test_sensor_noise_and_bias_are_applied(make):
 def test_privileged_observation_and_hidden_by_default(make):
     env = make(ENV_ID, depth=0.2, stiffness=700.0, privileged=True)
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (31,)
-    assert obs[29] == pytest.approx(0.2, abs=1e-3) and obs[30] == pytest.approx(700.0)
-    assert make(ENV_ID).observation_space.shape == (29,)
+    sl = env.unwrapped.layout.slices
+    assert obs[sl["true_depth"]][0] == pytest.approx(0.2, abs=1e-3)
+    assert obs[sl["true_stiffness"]][0] == pytest.approx(700.0)
+    assert "true_depth" not in make(ENV_ID).unwrapped.layout.slices
 
 
 def test_reset_draws_depth_and_stiffness_from_ranges_and_options_override(make):
