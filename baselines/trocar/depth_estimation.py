@@ -196,3 +196,123 @@ class AdaptiveDepth:
 
     def estimates(self) -> dict[str, float]:
         return {"d_hat": self.d_hat, "g_hat": self.g_hat}
+
+
+
+class JointLeastSquaresDepth:
+    """Recursive least squares on the linear parametrisation of Eq. 18: wall stiffness (and depth) identified.
+
+    Not in the paper: its Eq. 19 is a gradient law on the same model, which does not identify ``g`` (README,
+    "Why Eq. 19 does not identify g"). Eq. 18 is linear in ``theta = (g, g delta)``. With ``D(t) = d0 +
+    int d_dot*`` (the commanded insertion; the tool slides through the trocar as commanded) the offset
+    ``delta = d - D`` is constant, and with ``e = d_hat - D`` and ``v`` a known extra lateral velocity of the
+    trocar point (the probe, below):
+    ``f_x_dot = -g (k f_x + v_x + e omega_y*) + g delta omega_y*``,
+    ``f_y_dot = -g (k f_y + v_y - e omega_x*) - g delta omega_x*``.
+    Both sides pass through the same first-order filter ``1/(tau s + 1)`` (a state-variable filter: the left
+    side is the derivative of the filtered force, so no raw derivative is taken and the discrete relation is
+    exact for a force that changes at the sampled rate). ``theta`` is the exponentially forgotten least-squares
+    solution, updated once per control period and axis: ``K = P phi / (1 + phi' P phi)``,
+    ``theta <- theta + K (y - phi' theta)``, ``P <- (P - K phi' P) / mu``, ``mu = e^{-lambda dt}``; the trace of
+    ``P`` is capped at ten times its initial value so that forgetting during unexcited phases cannot wind it up.
+    ``g_hat = theta_1`` (kept above ``g_min``).
+
+    Identifiability: at a force steady state (``f_dot = 0``) both regressors are proportional to
+    ``(-d, 1) omega`` (with ``v = 0``), so the data fix only ``theta_2 / theta_1`` (the depth), never the scale
+    ``g``. ``g`` is learnt from force transients only (``f_dot = -g k (f - f_ss)``): the decay of the force while
+    a slow depth estimate converges, or the response to a probe.
+
+    Depth (``depth_law``): ``"ls"``: ``d_hat = D + theta_2 / theta_1``, the least-squares depth, which needs no
+    ``g`` and converges within a few tenths of a second, too fast to leave a force transient from which ``g``
+    could be learnt; ``"eq17"``: the normalised gradient law of Eq. 17 with ``g := g_hat`` (certainty
+    equivalence), whose slower convergence leaves the force transient that identifies ``g``.
+
+    Probe: with ``probe_velocity > 0`` the estimator asks for a known lateral velocity of the trocar point,
+    ``v = probe_velocity (s(t), s(t - P/4))`` with ``s`` a unit square wave of period ``P = probe_period``; the
+    controller adds it to ``(k f_x, k f_y)`` (``probe`` attribute). It loads the wall with about
+    ``probe_velocity / k`` newtons and identifies ``g`` even when ``d_hat = d``.
+
+    Args:
+        d0: initial depth estimate (m). dt: update period (s). k: force-loop gain of Eq. 5 (m/(s N)).
+        shaft_length: ``l``; ``d_hat`` is kept within ``[0, l]``. g0: initial ``g_hat`` (N/m).
+        forgetting: ``lambda`` (1/s; 0 keeps all data). tau: filter time constant (s).
+        sigma_g, sigma_d: prior standard deviations of ``g`` (N/m) and ``d`` (m), relative to an equation error
+            of 1 N/s. depth_law: ``"ls"`` or ``"eq17"``. k1, eps: gains of Eq. 17 (``depth_law="eq17"``).
+        probe_velocity (m/s), probe_period (s): the probe. g_min: floor on ``g_hat`` (N/m).
+    """
+
+    def __init__(self, d0: float, dt: float, k: float, shaft_length: float, g0: float = 300.0,
+                 forgetting: float = 0.0, tau: float = 0.1, sigma_g: float = 1000.0, sigma_d: float = 0.3,
+                 depth_law: str = "ls", k1: float = 3e-3, eps: float = 1e-4, probe_velocity: float = 0.0,
+                 probe_period: float = 8.0, g_min: float = 1.0):
+        if depth_law not in ("ls", "eq17"):
+            raise ValueError(f"depth_law must be 'ls' or 'eq17', got {depth_law!r}")
+        if not forgetting >= 0.0:
+            raise ValueError(f"forgetting must be >= 0 (1/s), got {forgetting}")
+        if not (probe_velocity >= 0.0 and probe_period > 0.0):
+            raise ValueError(f"probe_velocity must be >= 0 m/s and probe_period > 0 s, got {probe_velocity}, "
+                             f"{probe_period}")
+        self.d0, self.dt, self.k, self.l = float(d0), float(dt), float(k), float(shaft_length)
+        self.g0, self.forgetting, self.g_min = float(g0), float(forgetting), float(g_min)
+        self.depth_law = depth_law
+        self.probe_velocity, self.probe_period = float(probe_velocity), float(probe_period)
+        self._mu = math.exp(-self.forgetting * self.dt)
+        self._deriv = ForceDerivative(dt, tau)
+        self._alpha = self.dt / (float(tau) + self.dt)
+        self._p0 = np.diag([float(sigma_g) ** 2, (float(sigma_d) * self.g0) ** 2])
+        self._p_max = 10.0 * np.trace(self._p0)
+        # Eq. 17 with g := g_hat, for depth_law="eq17"
+        self._gradient = AdaptiveDepth(d0, dt, k, shaft_length, k1=k1, eps=eps, g=g0, tau=tau)
+        self.reset()
+
+    def reset(self) -> None:
+        self.d_hat = self.d0
+        self.g_hat = self.g0
+        self._big_d = self.d0  # D(t)
+        self.theta = np.array([self.g0, 0.0])
+        self.P = self._p0.copy()
+        self._fu = np.zeros(4)  # filtered (k f_x + v_x + e w_y, k f_y + v_y - e w_x, w_y, -w_x)
+        self._step = 0
+        self.probe = np.zeros(2)
+        self._gradient.reset()
+
+    def _probe(self, t: float) -> np.ndarray:
+        if self.probe_velocity == 0.0:
+            return self.probe
+        phase = (t / self.probe_period) % 1.0
+        sx = 1.0 if phase < 0.5 else -1.0
+        sy = 1.0 if (phase - 0.25) % 1.0 < 0.5 else -1.0
+        return self.probe_velocity * np.array([sx, sy])
+
+    def update(self, f_xy: np.ndarray, t_xy: np.ndarray, w_star: np.ndarray) -> float:
+        f, f_dot = self._deriv.update(np.asarray(f_xy, dtype=float))  # f_dot: derivative of the filtered force
+        for phi, y in ((np.array([-self._fu[0], self._fu[2]]), f_dot[0]),
+                       (np.array([-self._fu[1], self._fu[3]]), f_dot[1])):
+            p_phi = self.P @ phi
+            gain = p_phi / (1.0 + phi @ p_phi)
+            self.theta = self.theta + gain * (y - phi @ self.theta)
+            self.P = self.P - np.outer(gain, p_phi)
+        if self._mu < 1.0:
+            self.P /= self._mu
+            tr = np.trace(self.P)
+            if tr > self._p_max:
+                self.P *= self._p_max / tr
+        self.g_hat = max(self.g_min, float(self.theta[0]))
+        if self.depth_law == "ls":
+            self.d_hat = min(max(self._big_d + self.theta[1] / self.g_hat, 0.0), self.l)
+        else:
+            self._gradient.g_known = self._gradient.g_hat = self.g_hat
+            self.d_hat = self._gradient.update(f_xy, t_xy, w_star)
+        # inputs of this control period (they shape the next force samples): the sent d_hat and the probe
+        self.probe = self._probe(self._step * self.dt)
+        self._step += 1
+        wx, wy = w_star[1], w_star[2]
+        e = self.d_hat - self._big_d
+        u = np.array([self.k * f_xy[0] + self.probe[0] + e * wy, self.k * f_xy[1] + self.probe[1] - e * wx,
+                      wy, -wx])
+        self._fu = self._fu + self._alpha * (u - self._fu)
+        self._big_d += w_star[0] * self.dt
+        return self.d_hat
+
+    def estimates(self) -> dict[str, float]:
+        return {"d_hat": self.d_hat, "g_hat": self.g_hat}

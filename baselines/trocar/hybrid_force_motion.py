@@ -15,7 +15,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from baselines.trocar.depth_estimation import AdaptiveDepth, ConstantDepth, LeastSquaresDepth
+from baselines.trocar.depth_estimation import AdaptiveDepth, ConstantDepth, JointLeastSquaresDepth, LeastSquaresDepth
 from surg_envs.geometry.trocar_kinematics import tip_twist_from_trocar_twist
 from surg_envs.policy import Policy
 
@@ -66,6 +66,10 @@ class HybridForceMotionPolicy(Policy):
         tw = self._twist
         tw[0] = self.k * f[0]
         tw[1] = self.k * f[1]
+        probe = getattr(self.estimator, "probe", None)
+        if probe is not None:  # a known lateral excitation requested by the estimator (JointLeastSquaresDepth)
+            tw[0] += probe[0]
+            tw[1] += probe[1]
         tw[2:] = w_star
         tip_twist_from_trocar_twist(tw, d_hat, out=tw)
         self._estimates = self.estimator.estimates()
@@ -120,13 +124,26 @@ class HybridAdaptivePolicy(HybridForceMotionPolicy):
 
     name = "hybrid_adaptive"
     defaults = MappingProxyType({**HybridForceMotionPolicy._common, "g": None, "k1": None, "eps": 1e-4,
-                                 "g0": 300.0, "k1_g": 1e6, "tau": 0.1})
+                                 "g0": 300.0, "k1_g": 1e6, "tau": 0.1, "joint_law": "eq19",
+                                 "forgetting": 0.0, "sigma_g": 1000.0, "sigma_d": 0.3, "probe_velocity": 0.0,
+                                 "probe_period": 8.0})
 
     def _make_estimator(self):
         p = self.params
         g = p["g"]
         if g is not None and not g > 0:
             raise ValueError(f"g must be > 0 N/m or None (unknown), got {g}")
+        if p["joint_law"] not in ("eq19", "rls", "eq17_rls"):
+            raise ValueError(f"joint_law must be 'eq19', 'rls' or 'eq17_rls', got {p['joint_law']!r}")
+        if (g is not None or p["joint_law"] == "eq19") and p["probe_velocity"] != 0.0:
+            raise ValueError("probe_velocity needs g None and joint_law 'rls' or 'eq17_rls' (the probe is known "
+                             f"only to the least-squares estimator), got {p['probe_velocity']}")
+        if g is None and p["joint_law"] != "eq19":
+            return JointLeastSquaresDepth(
+                p["d0"], self.dt, self.k, self.env_params["shaft_length"], g0=p["g0"], forgetting=p["forgetting"],
+                tau=p["tau"], sigma_g=p["sigma_g"], sigma_d=p["sigma_d"],
+                depth_law="ls" if p["joint_law"] == "rls" else "eq17", k1=3e-3 if p["k1"] is None else p["k1"],
+                eps=p["eps"], probe_velocity=p["probe_velocity"], probe_period=p["probe_period"])
         k1 = p["k1"] if p["k1"] is not None else (3e-3 if g is not None else 2.0)
         return AdaptiveDepth(p["d0"], self.dt, self.k, self.env_params["shaft_length"], k1=k1, eps=p["eps"], g=g,
                              g0=p["g0"], k1_g=p["k1_g"], tau=p["tau"])
