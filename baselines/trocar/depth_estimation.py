@@ -249,6 +249,8 @@ class JointLeastSquaresDepth:
             raise ValueError(f"depth_law must be 'ls' or 'eq17', got {depth_law!r}")
         if not forgetting >= 0.0:
             raise ValueError(f"forgetting must be >= 0 (1/s), got {forgetting}")
+        if probe_velocity != 0.0 and depth_law != "ls":
+            raise ValueError("probe_velocity needs depth_law 'ls' (Eq. 17 does not model the probe)")
         if not (probe_velocity >= 0.0 and probe_period > 0.0):
             raise ValueError(f"probe_velocity must be >= 0 m/s and probe_period > 0 s, got {probe_velocity}, "
                              f"{probe_period}")
@@ -271,7 +273,9 @@ class JointLeastSquaresDepth:
         self._big_d = self.d0  # D(t)
         self.theta = np.array([self.g0, 0.0])
         self.P = self._p0.copy()
-        self._fu = np.zeros(4)  # filtered (k f_x + v_x + e w_y, k f_y + v_y - e w_x, w_y, -w_x)
+        # filtered (k f_x + v_x + e w_y, k f_y + v_y - e w_x, w_y, -w_x); it starts at rest (no command and no
+        # force before the first sample, as in the env, whose command starts at t = 0)
+        self._fu = np.zeros(4)
         self._step = 0
         self.probe = np.zeros(2)
         self._gradient.reset()

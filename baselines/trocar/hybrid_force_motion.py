@@ -135,9 +135,9 @@ class HybridAdaptivePolicy(HybridForceMotionPolicy):
             raise ValueError(f"g must be > 0 N/m or None (unknown), got {g}")
         if p["joint_law"] not in ("eq19", "rls", "eq17_rls"):
             raise ValueError(f"joint_law must be 'eq19', 'rls' or 'eq17_rls', got {p['joint_law']!r}")
-        if (g is not None or p["joint_law"] == "eq19") and p["probe_velocity"] != 0.0:
-            raise ValueError("probe_velocity needs g None and joint_law 'rls' or 'eq17_rls' (the probe is known "
-                             f"only to the least-squares estimator), got {p['probe_velocity']}")
+        if (g is not None or p["joint_law"] != "rls") and p["probe_velocity"] != 0.0:
+            raise ValueError("probe_velocity needs g None and joint_law 'rls' (Eqs. 17 and 19 do not model the "
+                             f"probe), got {p['probe_velocity']}")
         if g is None and p["joint_law"] != "eq19":
             return JointLeastSquaresDepth(
                 p["d0"], self.dt, self.k, self.env_params["shaft_length"], g0=p["g0"], forgetting=p["forgetting"],
