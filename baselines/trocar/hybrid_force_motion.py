@@ -120,6 +120,16 @@ class HybridAdaptivePolicy(HybridForceMotionPolicy):
     ``g0`` (300 N/m), ``k1_g`` (1e6), ``tau`` (force-derivative filter, 0.1 s). Faster gains lower the peak
     force but let F/T noise through ``f_dot`` into ``d_hat``; these values keep the peak under 2 N on both Fig. 3
     scenarios with the default sensor noise.
+
+    With ``g`` None, ``joint_law`` picks the joint depth/stiffness law: ``"eq19"`` (default; the paper's gradient
+    law, which does not identify ``g``: README, "Why Eq. 19 does not identify g"), ``"eq17_rls"`` (recursive
+    least squares on Eq. 18's ``(g, g delta)`` for ``g_hat``, Eq. 17 with ``g := g_hat`` for ``d_hat``; ``g_hat``
+    is learnt from the force transient of the depth convergence) or ``"rls"`` (the least-squares depth too; it
+    converges before any force builds up, so ``g_hat`` is not identified unless ``probe_velocity`` > 0 (m/s, 0)
+    adds a known lateral square-wave velocity of period ``probe_period`` (8 s) at the trocar, loading the wall
+    with about ``probe_velocity / k`` N). ``forgetting`` (1/s, 0), ``sigma_g`` (N/m, 1000) and ``sigma_d``
+    (m, 0.3) set the least-squares forgetting and prior (``baselines.trocar.depth_estimation.
+    JointLeastSquaresDepth``); for ``"eq17_rls"`` ``k1`` defaults to Eq. 17's 3e-3.
     """
 
     name = "hybrid_adaptive"
