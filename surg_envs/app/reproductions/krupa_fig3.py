@@ -35,12 +35,14 @@ TABLE_METRICS = ("max_lateral_force_N", "rms_lateral_force_N", "final_depth_erro
                  "success")
 
 
-def strategies(stiffness_known: float) -> dict[str, tuple[str, dict]]:
-    """Strategy label -> (policy name, extra policy kwargs)."""
+def strategies(stiffness_known: float, oracle: bool = True) -> dict[str, tuple[str, dict]]:
+    """Strategy label -> (policy name, extra policy kwargs). ``oracle``: ``stiffness_known`` is the simulator's
+    true ``g`` (else the controller's nominal assumption while the true ``g`` is drawn)."""
+    exact = "adaptive (oracle g)" if oracle else f"adaptive (g = {stiffness_known:g} N/m assumed)"
     return {
         "constant": ("hybrid_constant", {}),
         "least squares": ("hybrid_ls", {}),
-        "adaptive (oracle g)": ("hybrid_adaptive", {"g": stiffness_known}),
+        exact: ("hybrid_adaptive", {"g": stiffness_known}),
         "adaptive, g +30 %": ("hybrid_adaptive", {"g": 1.3 * stiffness_known}),
         "adaptive, g -30 %": ("hybrid_adaptive", {"g": 0.7 * stiffness_known}),
         "adaptive, g unknown (Eq. 19)": ("hybrid_adaptive", {"g": None}),
@@ -98,7 +100,8 @@ def run(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bo
             env_kwargs = {**cfg["env_kwargs"], **override}
             env_kwargs = {k: v for k, v in env_kwargs.items() if v is not None}
             # the controllers keep the nominal assumptions: d0 = 0.3 m and, for Eq. 17, g = 500 N/m
-            for label, (policy, extra) in strategies(cfg["env_kwargs"]["stiffness"]).items():
+            oracle = "stiffness" not in override
+            for label, (policy, extra) in strategies(cfg["env_kwargs"]["stiffness"], oracle).items():
                 if which is not None and label not in which:
                     continue
                 kw = {**cfg["policy_kwargs"], **extra}
