@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from agents.callbacks import EnvScalarsCallback
 from agents.zoo_config import ConfigError, algo_class, load_hyperparameters, parse_policy_kwargs
 
 
@@ -80,13 +81,22 @@ class ProgressCallback:
 
             def _on_step(self) -> bool:
                 now = time.perf_counter()
-                if enabled and (now - self.last >= every_s or self.num_timesteps >= total):
+                # one line every every_s seconds, plus one when the target is first reached (on-policy
+                # algorithms then finish their rollout: that is not reported step by step)
+                crossed = self.num_timesteps >= total and not getattr(self, "reported_target", False)
+                if enabled and (now - self.last >= every_s or crossed):
                     self.last = now
+                    self.reported_target = getattr(self, "reported_target", False) or crossed
                     rate = (self.num_timesteps - self.start_steps) / max(now - self.t0, 1e-9)
                     buf = getattr(self.model, "ep_info_buffer", None) or []
                     ret = f", mean episode return {np.mean([e['r'] for e in buf]):.4g}" if buf else ""
-                    print(f"[train] {self.num_timesteps:,}/{total:,} steps ({100 * self.num_timesteps / total:.0f}%), "
-                          f"{rate:,.0f} steps/s{ret}", file=sys.stderr, flush=True)
+                    if self.num_timesteps < total:
+                        left = (total - self.num_timesteps) / max(rate, 1e-9)
+                        where = f"{self.num_timesteps:,}/{total:,} steps ({100 * self.num_timesteps / total:.0f}%)"
+                        eta = f", ~{left:.0f} s left"
+                    else:
+                        where, eta = f"{self.num_timesteps:,} steps (target {total:,} reached)", ""
+                    print(f"[train] {where}, {rate:,.0f} steps/s{eta}{ret}", file=sys.stderr, flush=True)
                 return True
 
         return _Progress()
@@ -111,8 +121,12 @@ def read_run(run_dir: str | Path) -> dict:
 def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, timesteps: int | None = None,
           n_envs: int | None = None, out: str | None = None, resume: str | None = None, overwrite: bool = False,
           env_kwargs: dict | None = None, checkpoint_freq: int | None = None, progress: bool = True,
-          tensorboard: bool = True) -> dict:
-    """Train (or resume) and return the run's ``run.json`` content."""
+          tensorboard: bool = True, device: str | None = None) -> dict:
+    """Train (or resume) and return the run's ``run.json`` content.
+
+    ``device``: ``auto``, ``cpu`` or ``cuda`` (None: the config's ``device:``, else ``auto``); the one used is
+    recorded in ``run.json``. On-policy algorithms train whole rollouts (``n_steps`` x ``n_envs``), so
+    ``timesteps_done`` may exceed the target; ``run.json`` and the returned record hold the steps trained."""
     import torch
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.vec_env import VecNormalize
@@ -143,6 +157,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
         hp, source = load_hyperparameters(algo, env_id, config)
         source = str(source)
         env_kwargs = dict(env_kwargs or {})
+        check_env_kwargs(env_id, env_kwargs)  # before the run directory exists
         target = int(timesteps or hp["n_timesteps"])
         if n_envs is not None:
             hp["n_envs"] = int(n_envs)
@@ -157,6 +172,8 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
     norm_kwargs.update(work.pop("normalize_kwargs", {}) or {})
     workers = int(work.pop("n_envs", 1))
     policy_kwargs = parse_policy_kwargs(work.pop("policy_kwargs", None))
+    device = resolve_device(device or work.pop("device", None) or "auto")
+    work.pop("device", None)
     venv = _make_venv(env_id, workers, seed, env_kwargs, run_dir / "monitor")
     action_noise = _action_noise(work, venv)
     if "learning_rate" in work:
@@ -172,7 +189,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
             if latest is not None else run_dir / "vecnormalize.pkl"
         if normalize and vn_path.exists():
             venv = VecNormalize.load(str(vn_path), venv)
-        model = cls.load(str(path), env=venv, device="cpu", tensorboard_log=tb)
+        model = cls.load(str(path), env=venv, device=device, tensorboard_log=tb)
         rb = path.with_name(path.name.replace("rl_model_", "rl_model_replay_buffer_").replace(".zip", ".pkl"))
         if latest is not None and rb.exists() and hasattr(model, "load_replay_buffer"):
             model.load_replay_buffer(str(rb))
@@ -182,21 +199,22 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
         kwargs = dict(work)
         if action_noise is not None:
             kwargs["action_noise"] = action_noise
-        model = cls(policy, venv, seed=seed, device="cpu", verbose=0, tensorboard_log=tb,
+        model = cls(policy, venv, seed=seed, device=device, verbose=0, tensorboard_log=tb,
                     policy_kwargs=policy_kwargs or None, **kwargs)
     with open(run_dir / "config.yml", "w") as fh:
         yaml.safe_dump({"env_id": env_id, "algo": algo, "seed": seed, "timesteps": target, "env_kwargs": env_kwargs,
                         "hyperparameters": used, "source_config": source}, fh, sort_keys=False)
     info = {"env_id": env_id, "algo": algo, "seed": seed, "target_timesteps": target, "status": "running",
-            "timesteps_done": int(model.num_timesteps), **_versions()}
+            "timesteps_done": int(model.num_timesteps), "device": device, **_versions()}
     (run_dir / "run.json").write_text(json.dumps(info, indent=2))
     freq = checkpoint_freq or max(100, target // 10)
     callbacks = CallbackList([
         CheckpointCallback(save_freq=max(1, freq // workers), save_path=str(ckpt_dir), save_vecnormalize=True,
                            save_replay_buffer=hasattr(model, "replay_buffer")),
-        ProgressCallback(target, enabled=progress)])
+        ProgressCallback(target, enabled=progress)] + ([EnvScalarsCallback()] if tensorboard else []))
     t0 = time.perf_counter()
-    remaining = target - int(model.num_timesteps)
+    start_steps = int(model.num_timesteps)
+    remaining = target - start_steps
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=False,
                     tb_log_name=f"{algo}")
@@ -207,9 +225,43 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
     venv.close()
     info.update(status="done", timesteps_done=int(model.num_timesteps),
                 wall_time_s=wall + (previous or {}).get("wall_time_s", 0.0),
-                steps_per_s=max(remaining, 0) / max(wall, 1e-9))
+                steps_per_s=(int(model.num_timesteps) - start_steps) / max(wall, 1e-9))
     (run_dir / "run.json").write_text(json.dumps(info, indent=2))
     return info | {"run_dir": str(run_dir)}
+
+
+def resolve_device(device: str) -> str:
+    """``auto`` (CUDA if available, else CPU), ``cpu`` or ``cuda[:N]`` -> the torch device string; one-line
+    ``RunError`` for anything else or for ``cuda`` on a machine without it."""
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cpu":
+        return "cpu"
+    if re.fullmatch(r"cuda(:\d+)?", str(device)):
+        if not torch.cuda.is_available():
+            raise RunError(f"--device {device}: CUDA is not available on this machine (torch {torch.__version__}); "
+                           f"use auto or cpu")
+        return str(device)
+    raise RunError(f"--device must be auto, cpu or cuda[:N], got {device!r}")
+
+
+def check_env_kwargs(env_id: str, env_kwargs: dict) -> None:
+    """Build the env once with ``env_kwargs``; a one-line ``RunError`` naming the bad kwarg(s) and listing the
+    valid ones (or the env's own range error) instead of a traceback from inside the vector env."""
+    import gymnasium as gym
+
+    from surg_envs.registration import env_kwarg_names
+
+    valid = env_kwarg_names(env_id)
+    unknown = sorted(set(env_kwargs) - set(valid))
+    if unknown:
+        raise RunError(f"--env-kwargs: {env_id} has no kwarg(s) {unknown}; valid: {', '.join(valid)}")
+    try:
+        gym.make(env_id, **env_kwargs).close()
+    except (TypeError, ValueError) as e:
+        raise RunError(f"--env-kwargs: {env_id}: {e}") from None
 
 
 def learning_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -17,6 +17,10 @@ import yaml
 ZOO_KEYS = {"n_timesteps", "policy", "normalize", "n_envs", "policy_kwargs", "noise_type", "noise_std",
             "env_wrapper", "frame_stack", "callback", "normalize_kwargs"}
 UNSUPPORTED_ZOO_KEYS = {"env_wrapper", "frame_stack", "callback"}
+#: SB3 constructor arguments that ``surg-envs train`` sets itself: refused in a config, with where to set them
+#: (``device:`` is honoured: ``--device`` overrides it)
+SET_BY_TRAIN = {"seed": "pass --seed", "verbose": "surg-envs train prints its own progress",
+                "tensorboard_log": "TensorBoard logs go to <run>/tb", "_init_setup_model": "internal to SB3"}
 REQUIRED = ("n_timesteps", "policy")
 ALGOS = ("ppo", "sac", "td3")
 
@@ -93,6 +97,13 @@ def validate(algo: str, env_id: str, hp: dict, path) -> None:
     if unsupported:
         raise ConfigError(f"{path}: {env_id} uses zoo key(s) {sorted(unsupported)} that surg-envs train does not "
                           f"support")
+    refused = sorted(set(hp) & set(SET_BY_TRAIN))
+    if refused:
+        raise ConfigError(f"{path}: {env_id} sets {', '.join(f'{k} ({SET_BY_TRAIN[k]})' for k in refused)}: "
+                          f"surg-envs train sets these itself; remove them from the config")
+    if "device" in hp and not (isinstance(hp["device"], str) and hp["device"].split(":")[0] in ("auto", "cpu",
+                                                                                                "cuda")):
+        raise ConfigError(f"{path}: {env_id}: device must be auto, cpu or cuda[:N], got {hp['device']!r}")
     cls = algo_class(algo)
     accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "env", "policy"}
     unknown = set(hp) - ZOO_KEYS - accepted

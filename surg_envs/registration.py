@@ -109,3 +109,15 @@ def load_object(spec: str):
 
     module, _, attr = spec.partition(":")
     return getattr(importlib.import_module(module), attr)
+
+
+def env_kwarg_names(env_id: str) -> list[str]:
+    """The keyword arguments ``gymnasium.make(env_id, ...)`` accepts for a suite env: its constructor's
+    parameters (``[]`` for an id that is not ours)."""
+    import inspect
+
+    e = entry(env_id)
+    if e is None:
+        return []
+    params = inspect.signature(load_object(e.entry_point).__init__).parameters
+    return sorted(k for k, p in params.items() if k != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD))

@@ -16,6 +16,9 @@ from baselines import registry
 from surg_envs.registration import describe, env_ids
 
 
+_CURRENT_ARGS = None  # the parsed command line (read by policy_factory for --device)
+
+
 class CLIError(Exception):
     """A user error: printed as one line, exit status 2."""
 
@@ -74,17 +77,19 @@ def policy_factory(name: str, env_id: str, policy_kwargs: dict):
     if name.startswith("sb3:"):
         run_dir = name[4:]
         require_rl("--policy sb3:DIR")
-        from agents.sb3_policy import SB3Policy
-        from agents.train import read_run
+        from agents.sb3_policy import SB3Policy, read_policy_run
+        from agents.train import resolve_device
 
         try:
-            read_run(run_dir)
+            read_policy_run(run_dir)
+            device = resolve_device(getattr(_CURRENT_ARGS, "device", None) or "auto")
         except ValueError as e:
             raise CLIError(str(e)) from None
 
         def make_sb3(env):
             try:
-                return SB3Policy(env.observation_space, env.action_space, run_dir=run_dir, env_id=env_id)
+                return SB3Policy(env.observation_space, env.action_space, run_dir=run_dir, env_id=env_id,
+                                 device=device)
             except ValueError as e:
                 raise CLIError(str(e)) from None
 
@@ -129,6 +134,9 @@ def cmd_evaluate(args) -> int:
     if args.episodes < 1:
         raise CLIError(f"--episodes must be a positive integer, got {args.episodes}")
     require_envs(env_id)
+    if args.plot:
+        require_matplotlib("--plot")
+    check_env_kwarg_names(env_id, env_kwargs)
     factory = policy_factory(policy, env_id, policy_kwargs)
     if not policy.startswith("sb3:"):
         env_kwargs = {**registry.env_kwargs_for(policy, env_id), **env_kwargs}
@@ -158,6 +166,7 @@ def cmd_reproduce(args) -> int:
         raise CLIError(f"unknown reproduction {args.name!r}; available: {', '.join(sorted(REPRODUCTIONS))}")
     if args.episodes < 1:
         raise CLIError(f"--episodes must be a positive integer, got {args.episodes}")
+    require_matplotlib(f"reproduce {args.name} (it writes a figure)")
     mod = importlib.import_module(REPRODUCTIONS[args.name])
     result = mod.run_cli(episodes=args.episodes, seed=args.seed, robustness=args.robustness, progress=not args.quiet)
     paths = mod.write(result, args.out)
@@ -194,6 +203,12 @@ def cmd_train(args) -> int:
     from agents.train import train
     from agents.zoo_config import ALGOS
 
+    if args.algo == "bc":
+        return cmd_train_bc(args)
+    if args.dataset:
+        raise CLIError(f"--dataset is for --algo bc, not {args.algo}")
+    if not args.env:
+        raise CLIError("--env is required (except with --algo bc, which takes the env from --dataset)")
     if args.algo not in ALGOS:
         raise CLIError(f"unknown algorithm {args.algo!r}; available: {', '.join(ALGOS)}")
     require_envs(args.env)
@@ -204,12 +219,113 @@ def cmd_train(args) -> int:
     try:
         info = train(args.env, args.algo, config=args.config, seed=args.seed, timesteps=args.timesteps,
                      n_envs=args.n_envs, out=args.out, resume=args.resume, overwrite=args.overwrite,
-                     env_kwargs=parse_json_arg("--env-kwargs", args.env_kwargs), progress=not args.quiet)
+                     env_kwargs=parse_json_arg("--env-kwargs", args.env_kwargs), progress=not args.quiet,
+                     device=args.device)
     except ValueError as e:
         raise CLIError(str(e)) from None
-    print(f"trained {info['algo']} on {info['env_id']} for {info['timesteps_done']:,} steps in "
-          f"{info['wall_time_s']:.1f} s ({info['steps_per_s']:,.0f} steps/s): {info['run_dir']}")
+    extra = ""
+    if info["timesteps_done"] != info["target_timesteps"]:
+        extra = (f" (target {info['target_timesteps']:,}: {info['algo']} trains whole rollouts of n_steps x n_envs "
+                 f"steps, so it stops at the first rollout boundary past the target)")
+    print(f"trained {info['algo']} on {info['env_id']} for {info['timesteps_done']:,} steps{extra} in "
+          f"{info['wall_time_s']:.1f} s ({info['steps_per_s']:,.0f} steps/s) on {info.get('device', 'cpu')}: "
+          f"{info['run_dir']}")
+    write_zoo_copy(args, info)
     print(f"evaluate it with: surg-envs evaluate --env {info['env_id']} --policy sb3:{info['run_dir']}")
+    return 0
+
+
+def require_matplotlib(what: str) -> None:
+    """One-line error before the work when a figure is asked for and matplotlib is missing."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise CLIError(f"{what} needs matplotlib: pip install 'surg-envs[plot]'") from None
+
+
+def check_env_kwarg_names(env_id: str, env_kwargs: dict) -> None:
+    from surg_envs.registration import env_kwarg_names
+
+    valid = env_kwarg_names(env_id)
+    unknown = sorted(set(env_kwargs) - set(valid))
+    if valid and unknown:
+        raise CLIError(f"--env-kwargs: {env_id} has no kwarg(s) {unknown}; valid: {', '.join(valid)}")
+
+
+def write_zoo_copy(args, info) -> None:
+    if getattr(args, "zoo_log_folder", None):
+        from agents.zoo import write_zoo_layout
+
+        path = write_zoo_layout(info["run_dir"], args.zoo_log_folder)
+        print(f"wrote the rl-zoo3 layout: {path} (python -m rl_zoo3.enjoy --algo "
+              f"{info.get('sb3_class', info['algo'])} --env {info['env_id']} --gym-packages surg_envs "
+              f"-f {args.zoo_log_folder} --exp-id {path.rsplit('_', 1)[-1]})")
+
+
+def cmd_train_bc(args) -> int:
+    """``train --algo bc --dataset ID``: behaviour cloning (agents/bc.py)."""
+    from agents.bc import train_bc
+
+    if not args.dataset:
+        raise CLIError("--algo bc needs --dataset NAMESPACE/NAME-vK (record one with 'surg-envs collect')")
+    try:
+        info = train_bc(args.dataset, out=args.out, n_episodes=args.bc_episodes, seed=args.seed,
+                        device=args.device or "auto", overwrite=args.overwrite, progress=not args.quiet,
+                        epochs=args.epochs)
+        if args.env and args.env != info["env_id"]:
+            raise CLIError(f"--env {args.env} differs from the dataset's env {info['env_id']}")
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    print(f"trained bc on {info['dataset_id']} ({info['n_episodes']} episodes, {info['n_transitions']:,} "
+          f"transitions, {info['epochs']} epochs) in {info['wall_time_s']:.1f} s on {info['device']}: action MSE "
+          f"{info['final_action_mse']:.4g}: {info['run_dir']}")
+    kw = f" --env-kwargs '{json.dumps(info['env_kwargs'])}'" if info["env_kwargs"] else ""
+    print(f"evaluate it with: surg-envs evaluate --env {info['env_id']} --policy sb3:{info['run_dir']}{kw}")
+    write_zoo_copy(args, info)
+    return 0
+
+
+def cmd_collect(args) -> int:
+    """``collect``: a Minari dataset of a policy's episodes (agents/datasets.py)."""
+    from agents.datasets import DatasetError, collect, require_minari
+
+    try:
+        require_minari("collect")
+    except DatasetError as e:
+        raise CLIError(str(e)) from None
+    env_id, policy, env_kwargs, policy_kwargs = resolve_run_args(args)
+    require_envs(env_id)
+    check_env_kwarg_names(env_id, env_kwargs)
+    if policy.startswith("sb3:"):
+        require_rl("--policy sb3:DIR")
+    factory = policy_factory(policy, env_id, policy_kwargs)
+    if not policy.startswith("sb3:"):
+        env_kwargs = {**registry.env_kwargs_for(policy, env_id), **env_kwargs}
+    try:
+        ds = collect(env_id, factory, args.dataset_id, episodes=args.episodes, seed=args.seed,
+                     env_kwargs=env_kwargs, policy_name=policy, overwrite=args.overwrite, progress=not args.quiet)
+    except CLIError:
+        raise
+    except (TypeError, ValueError) as e:
+        raise CLIError(str(e)) from None
+    print(f"wrote Minari dataset {args.dataset_id}: {ds.total_episodes} episodes, {ds.total_steps:,} steps of "
+          f"{policy} on {env_id} -> {ds.spec.data_path}")
+    print(f"load it with: minari.load_dataset({args.dataset_id!r}); train on it with: surg-envs train --algo bc "
+          f"--dataset {args.dataset_id}")
+    return 0
+
+
+def cmd_configs(args) -> int:
+    from surg_envs.configs import available_configs, config_dir
+
+    if args.action == "path":
+        print(config_dir())
+    else:
+        root = config_dir()
+        for name in available_configs():
+            print(name)
+        for p in sorted((root / "agents").glob("*.yml")):
+            print(f"agents/{p.name}")
     return 0
 
 
@@ -269,6 +385,7 @@ def cmd_rollout(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="surg-envs", description=f"surg-envs {surg_envs.__version__}")
+    parser.add_argument("--version", action="version", version=f"surg-envs {surg_envs.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("list", help="list registered environments (or policies)")
@@ -295,11 +412,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", default=None, help="write the result JSON here")
     p.add_argument("--plot", default=None, help="write the first episode's time series plot here (PNG)")
     p.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
+    p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"), help="torch device for sb3:DIR")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("train", help="train a Stable-Baselines3 agent (needs the rl extra)")
-    p.add_argument("--env", required=True)
-    p.add_argument("--algo", required=True, help="ppo, sac or td3")
+    p.add_argument("--env", default=None, help="env id (not needed with --algo bc: the dataset names it)")
+    p.add_argument("--algo", required=True, help="ppo, sac, td3, or bc (behaviour cloning from --dataset)")
     p.add_argument("--config", default=None, help="zoo-format YAML (default: configs/agents/<algo>.yml)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--timesteps", type=int, default=None, help="env steps (default: the config's n_timesteps)")
@@ -309,7 +427,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
     p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"),
+                   help="torch device (default: the config's device:, else auto = cuda if available)")
+    p.add_argument("--dataset", default=None, help="Minari dataset id for --algo bc")
+    p.add_argument("--bc-episodes", type=int, default=None, help="bc: use the dataset's first N episodes (all)")
+    p.add_argument("--epochs", type=int, default=None, help="bc: passes over the data (agents/bc.py default)")
+    p.add_argument("--zoo-log-folder", default=None, metavar="LOGS",
+                   help="also write the run in rl-zoo3's layout LOGS/<algo>/<EnvName>_<n>/")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("collect", help="record a Minari dataset of a policy's episodes (needs the datasets extra)")
+    p.add_argument("--env", default=None, help="env id (or env_id in --config)")
+    p.add_argument("--policy", default=None, help="policy name or sb3:DIR (a surg-envs or rl-zoo3 run)")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--dataset-id", required=True, help="NAMESPACE/NAME-vK, e.g. surgenvs/trocar-hybrid_ls-v0")
+    p.add_argument("--seed", type=int, default=0, help="episode i uses seed S+i for env and policy")
+    p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs (overrides --config)")
+    p.add_argument("--policy-kwargs", default=None, help="JSON object of policy parameters (overrides --config)")
+    p.add_argument("--config", default=None, help="YAML file or named config with env_id/env_kwargs/policy_kwargs")
+    p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"), help="torch device for sb3:DIR")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
+    p.add_argument("--quiet", action="store_true", help="no per-episode progress lines")
+    p.set_defaults(func=cmd_collect)
+
+    p = sub.add_parser("configs", help="where the shipped configs are (path) or which there are (list)")
+    p.add_argument("action", choices=("path", "list"), nargs="?", default="path")
+    p.set_defaults(func=cmd_configs)
 
     p = sub.add_parser("benchmark", help="reference controllers vs trained agents over seeds: table, JSON, curves")
     p.add_argument("--envs", nargs="*", default=None)
@@ -338,12 +481,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--md", default=None, help="write the markdown table here")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_bench)
+    for sp in sub.choices.values():  # every option's help shows its default
+        sp.formatter_class = DefaultsHelpFormatter
+        for action in sp._actions:
+            if action.help is None and DefaultsHelpFormatter.shows_default(action):
+                action.help = ""
     return parser
+
+
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Appends ``(default: X)`` to an option's help unless the help already states its default or there is none
+    worth showing (None, False)."""
+
+    @staticmethod
+    def shows_default(action) -> bool:
+        d = action.default
+        return d is not None and d is not False and d != argparse.SUPPRESS and action.option_strings != []
+
+    def _format_action(self, action):
+        if action.help == "" and self.shows_default(action):
+            action.help = "(default: %(default)s)"
+        return super()._format_action(action)
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if self.shows_default(action) and "default" not in text:
+            text += " (default: %(default)s)"
+        return text
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    global _CURRENT_ARGS
+    _CURRENT_ARGS = args
     try:
         return args.func(args)
     except CLIError as e:
