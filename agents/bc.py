@@ -98,7 +98,7 @@ def train_bc(dataset_id: str, *, out: str | None = None, n_episodes: int | None 
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            total += float(loss) * len(idx)
+            total += float(loss.detach()) * len(idx)
         mse = action_mse(policy, x_all, y_all)
         history.append({"epoch": epoch + 1, "loss": total / n, "action_mse": mse})
         elapsed = time.perf_counter() - t0
