@@ -134,3 +134,45 @@ def action_mse(policy, x, y) -> float:
     with torch.no_grad():
         pred = policy.get_distribution(x).distribution.mean
         return float(((pred.clamp(-1, 1) - y) ** 2).mean())
+
+
+def bc_rows(env_id: str, ns=(1, 10, 100), *, out_dir: str, episodes: int = 5, seed: int = 0,
+            eval_seed: int = 10_000, device: str = "auto", progress: bool = True, env_kwargs: dict | None = None,
+            **hparams) -> dict:
+    """Benchmark rows: how close BC from N demonstration episodes gets to the reference it imitates.
+
+    Records ``max(ns)`` episodes of the env's reference policy (seeds ``seed``..) into a Minari dataset under
+    ``out_dir/datasets``, clones from the first N of them for each N, and evaluates the reference and every clone
+    on ``episodes`` episodes with seeds ``eval_seed``.. (disjoint from the demonstrations)."""
+    from agents.datasets import collect, datasets_path, reference_policy_factory
+    from agents.sb3_policy import SB3Policy
+    from baselines import registry
+    from surg_envs.evaluation import evaluate
+    from surg_envs.registration import entry
+
+    reference = entry(env_id).reference_policy
+    env_kwargs = {**registry.env_kwargs_for(reference, env_id), **dict(env_kwargs or {})}
+    ds_id = f"surgenvs/{env_id.split('/')[-1].lower()}-{reference}-bench-v0"
+    rows = {"reference_policy": reference, "dataset_id": ds_id, "demonstrations": max(ns), "rows": []}
+    with datasets_path(Path(out_dir) / "datasets"):
+        collect(env_id, reference_policy_factory(reference), ds_id, episodes=max(ns), seed=seed,
+                env_kwargs=env_kwargs, policy_name=reference, overwrite=True, progress=progress)
+        ref = evaluate(env_id, reference_policy_factory(reference), episodes=episodes, seed=eval_seed,
+                       env_kwargs=env_kwargs, policy_name=reference, progress=progress, keep_traces=0)
+        rows["reference"] = ref["aggregate"]
+        for n in ns:
+            run_dir = Path(out_dir) / "runs" / f"{env_id.split('/')[-1]}_bc_n{n}"
+            info = train_bc(ds_id, out=str(run_dir), n_episodes=n, seed=seed, device=device, overwrite=True,
+                            progress=progress, **hparams)
+
+            def factory(env, run_dir=run_dir):
+                return SB3Policy(env.observation_space, env.action_space, run_dir=str(run_dir), env_id=env_id,
+                                 device=info["device"])
+
+            res = evaluate(env_id, factory, episodes=episodes, seed=eval_seed, env_kwargs=env_kwargs,
+                           policy_name=f"bc(n={n})", progress=progress, keep_traces=0)
+            rows["rows"].append({"n_episodes": n, "n_transitions": info["n_transitions"], "epochs": info["epochs"],
+                                 "device": info["device"], "train_wall_time_s": info["wall_time_s"],
+                                 "action_mse": info["final_action_mse"], "run_dir": str(run_dir),
+                                 "aggregate": res["aggregate"]})
+    return rows

@@ -57,7 +57,7 @@ def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir
         for name in registry.policies_for_env(env_id):
             log(f"[benchmark] {env_id}: evaluating reference policy {name}")
             t0 = time.perf_counter()
-            res = _evaluate_policy(env_id, name, episodes, False)
+            res = _evaluate_policy(env_id, name, episodes, progress)  # per-episode progress lines
             entry["reference"][name] = {"aggregate": res["aggregate"], "wall_time_s": time.perf_counter() - t0}
         for algo in algos:
             try:
@@ -72,9 +72,10 @@ def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir
                 log(f"[benchmark] {env_id}: training {algo} seed {seed} for {steps:,} steps -> {run_dir}")
                 info = train(env_id, algo, seed=seed, timesteps=steps, out=run_dir, overwrite=True, progress=progress,
                              tensorboard=True)
-                res = _evaluate_run(env_id, run_dir, episodes, False)
+                res = _evaluate_run(env_id, run_dir, episodes, progress)
                 curve = learning_curve(run_dir)
                 runs.append({"seed": seed, "run_dir": run_dir, "timesteps": info["timesteps_done"],
+                             "device": info.get("device"),
                              "train_wall_time_s": info["wall_time_s"], "steps_per_s": info["steps_per_s"],
                              "aggregate": res["aggregate"],
                              "curve": {"steps": curve[0].tolist(), "episode_return": curve[1].tolist()}})

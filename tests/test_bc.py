@@ -94,3 +94,15 @@ def test_bc_errors_are_one_line(dataset, tmp_path, capsys):
     assert not (tmp_path / "x").exists()
     assert main(["train", "--algo", "ppo", "--env", ENV_ID, "--dataset", dataset]) == 2
     assert "--algo bc" in capsys.readouterr().err
+
+
+def test_bc_benchmark_rows(tmp_path, monkeypatch):
+    from agents.bc import bc_rows
+
+    r = bc_rows("SurgEnvs/BeatingHeart-v0", (1, 2), out_dir=str(tmp_path), episodes=1, device="cpu",
+                progress=False, env_kwargs={"horizon_s": 0.2}, epochs=1)
+    assert r["reference_policy"] == "duindam_sastry" and r["demonstrations"] == 2
+    assert [row["n_episodes"] for row in r["rows"]] == [1, 2]
+    assert r["rows"][1]["n_transitions"] == 2 * r["rows"][0]["n_transitions"] == 40
+    assert "rms_position_error_mm" in r["reference"] and "rms_position_error_mm" in r["rows"][0]["aggregate"]
+    assert (tmp_path / "datasets").is_dir()  # the demonstrations live under the benchmark's output

@@ -350,7 +350,40 @@ def cmd_benchmark(args) -> int:
     print(open(paths["table"]).read())
     for kind, path in paths.items():
         print(f"wrote {kind}: {path}")
+    if args.bc_episodes:
+        write_bc_rows(envs, args)
     return 0
+
+
+def write_bc_rows(envs, args) -> None:
+    """``benchmark --bc-episodes 1 10 100``: behaviour cloning from N reference episodes vs the reference."""
+    import os
+
+    from agents.bc import bc_rows
+    from agents.benchmark import key_metrics
+    from surg_envs.results import write_record
+
+    out = {}
+    lines = []
+    for env_id in envs:
+        r = bc_rows(env_id, tuple(args.bc_episodes), out_dir=os.path.join(args.out, "bc"), episodes=args.episodes,
+                    device=args.device or "auto", progress=not args.quiet)
+        out[env_id] = r
+        keys = key_metrics(env_id)
+        cell = lambda a, k: f"{a[k]['mean']:.4g}" if k in a and "mean" in a[k] else "-"  # noqa: E731
+        lines += [f"### {env_id}: behaviour cloning of {r['reference_policy']}", "",
+                  "| policy | demonstrations (episodes / transitions) | device | " + " | ".join(keys) + " |",
+                  "|" + "---|" * (3 + len(keys)),
+                  f"| {r['reference_policy']} (reference) | - | - | "
+                  + " | ".join(cell(r["reference"], k) for k in keys) + " |"]
+        for row in r["rows"]:
+            lines.append(f"| bc | {row['n_episodes']} / {row['n_transitions']:,} | {row['device']} | "
+                         + " | ".join(cell(row["aggregate"], k) for k in keys) + " |")
+        lines.append("")
+    paths = write_record(os.path.join(args.out, "bc"), "bc_results", out, "\n".join(lines))
+    print("\n".join(lines))
+    for kind, path in paths.items():
+        print(f"wrote {kind}: {path}")
 
 
 def cmd_rollout(args) -> int:
@@ -463,6 +496,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=5, help="evaluation episodes per policy")
     p.add_argument("--out", default="benchmark", help="output directory")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--bc-episodes", type=int, nargs="*", default=None, metavar="N",
+                   help="also clone each env's reference from N demonstration episodes (e.g. 1 10 100)")
+    p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"), help="torch device (default: auto)")
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser("reproduce", help="reproduce a paper figure: figure, table, JSON")
