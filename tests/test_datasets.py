@@ -41,6 +41,7 @@ def test_collect_records_a_replayable_dataset_with_metadata(row, minari_dir, cap
     meta = surg_envs_metadata(ds)
     assert meta["policy"]["name"] == policy and isinstance(meta["policy"]["params"], dict)
     assert meta["seeds"] == [7, 8] and meta["env_kwargs"] == SHORT
+    assert [int(m["seed"]) for m in ds.storage.get_episode_metadata([0, 1])] == [7, 8]  # episode i: seed S+i
     assert meta["versions"]["gymnasium"] and meta["versions"]["minari"] and meta["versions"]["mujoco"]
     assert ds.storage.metadata["algorithm_name"] == policy
     ep = next(ds.iterate_episodes([0]))
