@@ -29,13 +29,14 @@ class TrocarRecorder(EpisodeRecorder):
     ``d_dot`` in m/s, ``omega_*`` in rad/s), ``success`` (the force never went above the env's ``force_limit``),
     and for policies exposing ``d_hat``: ``final_depth_error_m`` (|d_hat - d| at the end) and
     ``depth_convergence_time_s`` (first time |d_hat - d| stays within 10 % of d; None if it is not within at the
-    end).
+    end); for policies exposing ``g_hat``: ``final_stiffness_error_rel`` (|g_hat - g| / g at the end).
     """
 
     def __init__(self, env, policy):
         super().__init__(env, policy)
         self.force_limit = float(env.unwrapped.policy_params()["force_limit"])
         self.t, self.f, self.depth, self.d_hat, self.cmd, self.achieved = [], [], [], [], [], []
+        self.g_hat, self.g = np.nan, np.nan
         self.success = True
 
     def on_step(self, obs, reward, info: Mapping, estimates: Mapping[str, float]) -> None:
@@ -46,6 +47,7 @@ class TrocarRecorder(EpisodeRecorder):
         self.f.append(info["lateral_force_vec_N"])
         self.depth.append(info["true_depth_m"])
         self.d_hat.append(estimates.get("d_hat", np.nan))
+        self.g_hat, self.g = estimates.get("g_hat", np.nan), info["wall_stiffness_N_m"]
         self.cmd.append(info["executed_command"])
         self.achieved.append(info["achieved_command"])
         self.success = self.success and bool(info["success"])
@@ -67,6 +69,8 @@ class TrocarRecorder(EpisodeRecorder):
             depth = np.asarray(self.depth)
             m["final_depth_error_m"] = float(abs(d_hat[-1] - depth[-1]))
             m["depth_convergence_time_s"] = convergence_time(np.asarray(self.t), d_hat, depth, DEPTH_TOLERANCE)
+        if np.isfinite(self.g_hat):
+            m["final_stiffness_error_rel"] = float(abs(self.g_hat - self.g) / self.g)
         return m
 
     def traces(self) -> dict[str, np.ndarray]:

@@ -32,7 +32,7 @@ SCENARIOS = ("trocar/krupa_fig3_scenario1", "trocar/krupa_fig3_scenario2")
 ENV_IDS = ("SurgEnvs/TrocarTeleop-v0", "SurgEnvs/TrocarTeleop-v1")
 FIGURE_STRATEGIES = ("constant", "least squares", "adaptive (oracle g)")
 TABLE_METRICS = ("max_lateral_force_N", "rms_lateral_force_N", "final_depth_error_m", "depth_convergence_time_s",
-                 "success")
+                 "final_stiffness_error_rel", "success")
 
 
 def strategies(stiffness_known: float, oracle: bool = True) -> dict[str, tuple[str, dict]]:
@@ -46,6 +46,9 @@ def strategies(stiffness_known: float, oracle: bool = True) -> dict[str, tuple[s
         "adaptive, g +30 %": ("hybrid_adaptive", {"g": 1.3 * stiffness_known}),
         "adaptive, g -30 %": ("hybrid_adaptive", {"g": 0.7 * stiffness_known}),
         "adaptive, g unknown (Eq. 19)": ("hybrid_adaptive", {"g": None}),
+        "adaptive, g unknown (Eq. 17 + Eq. 18 RLS)": ("hybrid_adaptive", {"g": None, "joint_law": "eq17_rls"}),
+        "g unknown, Eq. 18 RLS + lateral probe": ("hybrid_adaptive", {"g": None, "joint_law": "rls",
+                                                                       "probe_velocity": 5e-4}),
     }
 
 
