@@ -55,6 +55,9 @@ _HEART_POLICIES = MappingProxyType({"duindam_sastry": _NONE, "heart_feedback": _
                                     "heart_perfect": MappingProxyType({"privileged": True})})
 _HEART_METRICS = ("episode_return", "rms_position_error_mm", "max_position_error_mm", "rms_orientation_error_deg",
                   "episode_length")
+_SUCTION_POLICIES = MappingProxyType({"sweep_and_suction": _NONE, "sweep_no_force": _NONE})
+_SUCTION_METRICS = ("episode_return", "coverage", "residual_liquid", "spill_outside_region", "time_to_finish_s",
+                    "max_lateral_force_N", "max_tissue_force_N", "cost")
 
 ENVS: tuple[EnvEntry, ...] = (
     EnvEntry(
@@ -76,6 +79,16 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/CleaningSuction-v0",
+        entry_point="surg_envs.envs.cleaning_suction:CleaningSuctionEnv",
+        description="Irrigate an organ region the surgeon outlines on the endoscope image through a trocar, then "
+                    "suck the liquid up (height-field liquid and contamination; Krupa et al., Fig. 1).",
+        recorder="surg_envs.metrics.suction:SuctionRecorder",
+        key_metrics=_SUCTION_METRICS,
+        policies=_SUCTION_POLICIES,
+        reference_policy="sweep_and_suction",
     ),
 )
 _BY_ID = {e.id: e for e in ENVS}

@@ -279,9 +279,24 @@ class LiquidLayer:
         self._zp = zp.ravel()
         self._ring = np.flatnonzero(~interior.ravel())
         self._state = np.zeros((2, self._zp.size))  # rows: liquid depth, suspended load (one array: fewer ops)
+        self._bind_views()
+
+    _VIEWS = ("_hp", "_sp", "_h", "_s")
+
+    def _bind_views(self) -> None:
+        """The flat and interior views into ``_state`` (rebuilt after unpickling: pickle and deepcopy do not keep
+        views of one array)."""
+        ny, nx = self.shape
         self._hp, self._sp = self._state[0], self._state[1]
         self._h = self._hp.reshape(ny + 2, nx + 2)[1:-1, 1:-1]
         self._s = self._sp.reshape(ny + 2, nx + 2)[1:-1, 1:-1]
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._bind_views()
 
     # ------------------------------------------------------------------ construction helpers
     @classmethod
