@@ -1,0 +1,144 @@
+"""A simulated endoscope: one named MuJoCo camera of a scene, its images, intrinsics and pose.
+
+:class:`Camera` wraps one ``mujoco.Renderer`` for one camera of the model (``<camera name=...>``). Images are
+rendered with shadows and reflections off (and without multisampling up to 128x128 pixels, where it halves the frame
+rate of software rendering for no benefit); which site and geom groups are drawn is an argument, so a scene can keep
+its debugging sites out of the endoscope image and switch optical markers on and off per frame
+(:meth:`Camera.image`'s ``sitegroups``). Intrinsics ``K`` come from the model's ``cam_fovy`` and the image size through
+:mod:`surg_envs.geometry.camera` (MuJoCo's convention: vertical field of view, principal point at the image centre,
+``v`` down). The pose is read from ``data.cam_xpos`` / ``data.cam_xmat``. The renderer is dropped when the camera is
+pickled or deep-copied and rebuilt lazily.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from surg_envs.geometry import camera as cam_geom
+
+N_GROUPS = 6  # mjNGROUP
+
+
+def _group_mask(groups: Sequence[int] | None, name: str) -> np.ndarray | None:
+    if groups is None:
+        return None
+    mask = np.zeros(N_GROUPS, dtype=np.uint8)
+    for g in groups:
+        if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or not 0 <= int(g) < N_GROUPS:
+            raise ValueError(f"{name} must hold group numbers in [0, {N_GROUPS - 1}], got {list(groups)!r}")
+        mask[int(g)] = 1
+    return mask
+
+
+class Camera:
+    """One named camera of ``model`` rendered at ``width x height``.
+
+    Args:
+        model: the compiled model (its offscreen buffer is enlarged to ``width x height`` if needed).
+        name: the camera's name in the model.
+        width, height: image size in pixels, each in [16, 4096].
+        sitegroups: site groups drawn by default (None: MuJoCo's default, groups 0-2).
+        geomgroups: geom groups drawn (None: MuJoCo's default, groups 0-2).
+    """
+
+    def __init__(self, model: mujoco.MjModel, name: str, width: int, height: int,
+                 sitegroups: Sequence[int] | None = None, geomgroups: Sequence[int] | None = None):
+        self.cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        if self.cam_id < 0:
+            names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+            raise ValueError(f"camera must be one of {names}, got {name!r}")
+        cam_geom.validate_intrinsics(float(model.cam_fovy[self.cam_id]), width, height)
+        self.model, self.name = model, name
+        self.width, self.height = int(width), int(height)
+        self._sitegroups = _group_mask(sitegroups, "sitegroups")
+        self._geomgroups = _group_mask(geomgroups, "geomgroups")
+        model.vis.global_.offwidth = max(self.width, int(model.vis.global_.offwidth))
+        model.vis.global_.offheight = max(self.height, int(model.vis.global_.offheight))
+        self._renderer: mujoco.Renderer | None = None
+        self._option = mujoco.MjvOption()
+
+    # ------------------------------------------------------------- geometry
+    @property
+    def fovy(self) -> float:
+        """Vertical field of view (deg), read from the model (it may be changed per episode)."""
+        return float(self.model.cam_fovy[self.cam_id])
+
+    @property
+    def K(self) -> np.ndarray:
+        """3x3 intrinsic matrix at this camera's image size (:func:`surg_envs.geometry.camera.intrinsics`)."""
+        return cam_geom.intrinsics(self.fovy, self.width, self.height)
+
+    def pose(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """``(position (3,), rotation (3, 3))`` of the camera frame in the world (columns = camera x, y, z)."""
+        return data.cam_xpos[self.cam_id].copy(), data.cam_xmat[self.cam_id].reshape(3, 3).copy()
+
+    def project(self, data: mujoco.MjData, points, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels ``(N, 2)`` of world points ``(N, 3)`` and a mask ``(N,)``: in front of the camera and inside the
+        image. ``K`` defaults to :attr:`K`. Points without an image get NaN."""
+        uv, in_front = cam_geom.project(points, data.cam_xpos[self.cam_id], data.cam_xmat[self.cam_id],
+                                        self.K if K is None else K)
+        return uv, in_front & cam_geom.in_image(uv, self.width, self.height)
+
+    def unoccluded(self, data: mujoco.MjData, points, geomgroups: Sequence[int] | None = None,
+                   bodyexclude: int = -1, tolerance: float = 1e-3) -> np.ndarray:
+        """``(N,)`` bool: nothing of ``geomgroups`` (None: every geom) lies on the line of sight from the camera to
+        each world point closer than ``distance - tolerance`` (m); geoms of body ``bodyexclude`` are ignored."""
+        mask = _group_mask(geomgroups, "geomgroups")
+        origin = data.cam_xpos[self.cam_id].copy()
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        out = np.ones(len(pts), dtype=bool)
+        gid = np.zeros(1, dtype=np.int32)
+        for i, p in enumerate(pts):
+            delta = p - origin
+            dist = float(np.linalg.norm(delta))
+            if dist < 1e-9:
+                continue
+            hit = mujoco.mj_ray(self.model, data, origin, delta / dist, mask, 1, int(bodyexclude), gid)
+            out[i] = not (0.0 <= hit < dist - tolerance)
+        return out
+
+    # -------------------------------------------------------------- images
+    def _ensure_renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            self.model.vis.quality.offsamples = 0 if self.width * self.height <= 128 * 128 else 4
+            self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
+            flags = self._renderer.scene.flags
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        return self._renderer
+
+    def image(self, data: mujoco.MjData, sitegroups: Sequence[int] | None = None) -> np.ndarray:
+        """RGB image ``(height, width, 3)`` uint8 of the current state. ``sitegroups`` overrides the site groups
+        drawn for this frame (e.g. markers off)."""
+        renderer = self._ensure_renderer()
+        opt = self._option
+        sg = self._sitegroups if sitegroups is None else _group_mask(sitegroups, "sitegroups")
+        if sg is not None:
+            opt.sitegroup[:] = sg
+        if self._geomgroups is not None:
+            opt.geomgroup[:] = self._geomgroups
+        renderer.update_scene(data, camera=self.cam_id, scene_option=opt)
+        return renderer.render().copy()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def rebind(self, model: mujoco.MjModel) -> None:
+        """Use another copy of the model (after unpickling the env that owns it)."""
+        self.close()
+        self.model = model
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        state["_option"] = None
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._option = mujoco.MjvOption()
