@@ -15,6 +15,7 @@ from surg_envs.geometry import camera as pinhole
 from surg_envs.geometry.polygon import polygon_area, points_in_polygon, validate_polygon
 from surg_envs.models.suction import (
     CELL,
+    ORGAN_GROUP,
     GRID,
     PATCH_HALF,
     OrganPose,
@@ -24,7 +25,9 @@ from surg_envs.models.suction import (
     random_organ_pose,
 )
 from surg_envs.physiology.surface_liquid import LiquidLayer
-from surg_envs.sensors.laser_features import LaserFeatureTracker, MarkerGeometry, led_sight_ray, marker_rays
+from surg_envs.sensors.camera import Camera
+from surg_envs.sensors.laser_features import LaserFeatureTracker
+from surg_envs.sensors.laser_spot import LaserSpots
 from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.validation import check_choice, check_number, check_positive
 
@@ -44,8 +47,6 @@ REGION_RADIUS_PX = (60.0, 110.0)  # at 640 x 480; scaled with the image height
 DEFAULT_REWARD_WEIGHTS = {"cleaning": 10.0, "residual_liquid": -0.05, "spill": -0.2, "tissue_force": -1.0,
                           "tissue_suction": -1.0, "finished": 10.0, "time": -0.01,
                           "lateral_force": REWARD_WEIGHTS["lateral_force"], "action_rate": REWARD_WEIGHTS["action_rate"]}
-SPOT_RGBA = np.array([0.1, 1.0, 0.1, 1.0], dtype=np.float32)
-SPOT_RADIUS = 0.0012  # m
 
 
 class CleaningSuctionEnv(MujocoTaskEnv):
@@ -192,7 +193,6 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     ):
         arm_kwargs = {k: v for k, v in locals().items() if k in ARM_KWARGS}
         super().__init__("cleaning_suction.xml", control_freq, physics_dt, render_mode, width, height, "endoscope")
-        pinhole.validate_intrinsics(50.0, self.width, self.height)
         # the scene with the cannula tip (MjSpec), replacing the plain scene the base class compiled
         self.model = build_model(physics_dt)
         self.model.vis.global_.offwidth = max(self.width, int(obs_width), 640)
@@ -219,10 +219,10 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self.arm = TrocarArm(self.model, self.data, **arm_kwargs)
         self.action_mode = self.arm.action_mode
         self.physics = SuctionPhysics(self.model, self.data)
-        self.markers = MarkerGeometry(beam_half_spacing=0.004, beam_origin_z=0.0, led_offset_x=0.004)
+        self._make_sensors()
         self.tracker = LaserFeatureTracker(check_number("pixel_noise_std", pixel_noise_std, 0.0, 50.0),
                                            self.width, self.height)
-        self.K = pinhole.intrinsics(self.physics.fovy, self.width, self.height)
+        self.K = self.scope.K
         x0 = self.physics.centre - PATCH_HALF - 0.5 * CELL
         self._X, self._Y = self.physics.vertex_grid()
         lk = dict(liquid_kwargs or {})
@@ -247,7 +247,6 @@ class CleaningSuctionEnv(MujocoTaskEnv):
             self.observation_space = spaces.Dict({
                 "image": spaces.Box(0, 255, (self.obs_height, self.obs_width, 3), dtype=np.uint8),
                 "state": self._state_layout.space()})
-        self._obs_renderer = None
         self._hfield_version = 0
         self._pump = 0.0
         self._init_episode_state()
@@ -285,15 +284,23 @@ class CleaningSuctionEnv(MujocoTaskEnv):
             *arm.kinematic_blocks(),
         ]
 
+    def _make_sensors(self) -> None:
+        """The endoscope (feature image size; and the ``pixels`` observation size), the two laser beams with their
+        markers and the irrigation jet, cast against the organ (geom group ``ORGAN_GROUP``) by ``LaserSpots``."""
+        m = self.model
+        self.scope = Camera(m, "endoscope", self.width, self.height)
+        self.obs_camera = Camera(m, "endoscope", self.obs_width, self.obs_height)
+        self.spots = LaserSpots(m, ["cannula_laser_1", "cannula_laser_2"], [ORGAN_GROUP], markers=["spot_1", "spot_2"],
+                                camera=self.scope, occluder_groups=[ORGAN_GROUP])
+        self.jet_ray = LaserSpots(m, ["cannula_nozzle"], [ORGAN_GROUP])
+        self._led_sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "cannula_led")
+
     def _bind(self) -> None:
         self.arm.bind(self.model, self.data)
         self.physics = SuctionPhysics(self.model, self.data)
-        self._obs_renderer = None
-
-    def __getstate__(self):
-        state = super().__getstate__()
-        state["_obs_renderer"] = None
-        return state
+        self.obs_camera.rebind(self.model)
+        self.scope.rebind(self.model)
+        self.spots.model = self.jet_ray.model = self.model
 
     def _init_episode_state(self) -> None:
         self._region = np.zeros((4, 2))
@@ -315,8 +322,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self._success = True
         self._cost = 0.0
         self._reading = None
-        self._spots_world = np.zeros((2, 3))
-        self._spots_hit = np.zeros(2, dtype=bool)
+        self._spot_reading = None
 
     # ------------------------------------------------------------ episode
     def _settle(self, nstep: int) -> bool:
@@ -356,7 +362,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         """Project the image polygon onto the organ: every vertex's pixel ray must hit the organ and the cells
         whose centre projects inside it (at least :data:`MIN_REGION_CELLS`) form the region. Also bins every
         visible cell into its image block for the observation maps."""
-        cam_pos, cam_mat = self.physics.camera_pose()
+        cam_pos, cam_mat = self.scope.pose(self.data)
         origin, dirs = pinhole.pixel_rays(region, cam_pos, cam_mat, self.K)
         for k, d in enumerate(dirs):
             if self.physics.cast(origin, d) < 0:
@@ -380,7 +386,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     def _random_region(self, rng: np.random.Generator) -> np.ndarray:
         """An outline drawn from :data:`REGION_SHAPES` around the image of a random point of the organ's central
         part; redrawn (up to 50 times) until it is valid and lies on the organ."""
-        cam_pos, cam_mat = self.physics.camera_pose()
+        cam_pos, cam_mat = self.scope.pose(self.data)
         names = sorted(REGION_SHAPES)
         scale = self.height / 480.0
         for _ in range(50):
@@ -417,19 +423,11 @@ class CleaningSuctionEnv(MujocoTaskEnv):
 
     def _measure(self) -> None:
         """Ray casts of the nozzle axis and the laser beams against the organ, the tissue contact force."""
-        p = self.physics
-        origin, axis = p.nozzle_ray()
-        t = p.cast(origin, axis)
-        self._nozzle_distance = float(t)
-        self._impact = origin + t * axis if t >= 0 else None
-        pos, rot = p.tip_frame()
-        rays = marker_rays(self.markers, pos, rot)
-        for k in range(2):
-            tk = p.cast(rays.beam_origins[k], rays.beam_directions[k])
-            self._spots_hit[k] = tk >= 0
-            self._spots_world[k] = rays.beam_origins[k] + max(tk, 0.0) * rays.beam_directions[k]
-        self._led_world = rays.led_position
-        self._tissue_force = p.tissue_force()
+        points, hit, dist, _ = self.jet_ray.cast(self.data)
+        self._nozzle_distance = float(dist[0])
+        self._impact = points[0] if hit[0] else None
+        self._spot_reading = self.spots.update(self.data)
+        self._tissue_force = self.physics.tissue_force()
         self._max_tissue = max(self._max_tissue, self._tissue_force)
 
     def _step_liquid(self) -> None:
@@ -459,23 +457,14 @@ class CleaningSuctionEnv(MujocoTaskEnv):
 
     # ------------------------------------------------------------ observation
     def _marker_pixels(self):
-        """Images of the two laser spots and the LED with their visibility (in the image, spot on the organ, LED
-        not hidden by the organ)."""
-        cam_pos, cam_mat = self.physics.camera_pose()
-        pts = np.vstack([self._spots_world, self._led_world])
-        uv, front = pinhole.project(pts, cam_pos, cam_mat, self.K)
-        vis = front & pinhole.in_image(uv, self.width, self.height)
-        vis[:2] &= self._spots_hit
-        o, d, dist = led_sight_ray(self._led_world, cam_pos)
-        t = self.physics.cast(o, d)
-        if 0 <= t < dist - 1e-4:
-            vis[2] = False
-        for k in range(2):  # a spot hidden behind the organ's own relief
-            o, d, dist = led_sight_ray(self._spots_world[k], cam_pos)
-            t = self.physics.cast(o, d)
-            if 0 <= t < dist - 1e-3:
-                vis[k] = False
-        return np.nan_to_num(uv, nan=0.0), vis
+        """Images of the two laser spots (``LaserSpots``) and of the tip LED, with their visibility (in the image,
+        spot on the organ, not hidden by the organ)."""
+        r = self._spot_reading
+        led = self.data.site_xpos[self._led_sid][None, :]
+        uv_led, in_led = self.scope.project(self.data, led)
+        vis_led = bool(in_led[0]) and bool(self.scope.unoccluded(self.data, led, [ORGAN_GROUP])[0])
+        uv = np.vstack([r.uv, uv_led])
+        return np.nan_to_num(uv, nan=0.0), np.append(r.visible, vis_led)
 
     def _maps(self) -> tuple[np.ndarray, np.ndarray]:
         n = self.map_shape[0] * self.map_shape[1]
@@ -595,46 +584,23 @@ class CleaningSuctionEnv(MujocoTaskEnv):
             self.physics.set_texture((np.clip(rgb, 0, 1) * 255).astype(np.uint8))
             mujoco.mjr_uploadTexture(self.model, renderer._mjr_context, self.physics.texture_id)
 
-    def _draw(self, renderer, camera) -> np.ndarray:
-        """Render ``camera`` with the liquid texture and the laser spots drawn as small emissive markers."""
-        self._upload(renderer)
-        renderer.update_scene(self.data, camera=camera)
-        scn = renderer.scene
-        for k in range(2):
-            if self._spots_hit[k] and scn.ngeom < scn.maxgeom:
-                g = scn.geoms[scn.ngeom]
-                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_SPHERE, np.array([SPOT_RADIUS, 0, 0]),
-                                    self._spots_world[k], np.eye(3).ravel(), SPOT_RGBA)
-                g.emission = 1.0
-                scn.ngeom += 1
-        return renderer.render().copy()
-
     def render(self):
-        """``rgb_array``: the ``camera`` view (default the endoscope) with liquid, contamination and laser spots;
-        ``depth_array``: metric depth (see the base class)."""
-        if self.render_mode is None:
-            return super().render()
-        if self._renderer is None:
-            super().render()  # builds the renderer
-        if self.render_mode == "depth_array":
-            self._upload(self._renderer, texture=False)
-            return super().render()
-        return self._draw(self._renderer, self.camera)
+        """``rgb_array``: the ``camera`` view (default the endoscope) with the liquid and contamination in the organ
+        texture and the laser spots; ``depth_array``: metric depth (see the base class)."""
+        if self.render_mode is not None:
+            if self._renderer is None:
+                super().render()  # builds the renderer
+            self._upload(self._renderer, texture=self.render_mode == "rgb_array")
+        return super().render()
 
     def _endoscope_image(self) -> np.ndarray:
         """The ``pixels`` observation: the endoscope view at ``obs_width x obs_height``."""
-        if self._obs_renderer is None:
-            self.model.vis.quality.offsamples = 0
-            self._obs_renderer = mujoco.Renderer(self.model, height=self.obs_height, width=self.obs_width)
-            flags = self._obs_renderer.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        return self._draw(self._obs_renderer, "endoscope")
+        self._upload(self.obs_camera._ensure_renderer())
+        return self.obs_camera.image(self.data)
 
     def close(self):
-        if self._obs_renderer is not None:
-            self._obs_renderer.close()
-            self._obs_renderer = None
+        self.obs_camera.close()
+        self.scope.close()
         super().close()
 
 

@@ -7,7 +7,7 @@
   base, sampled on the liquid grid; the same elevations are written into the MuJoCo height field, so the surface that
   the rays hit, the tip touches and the camera sees is the surface the liquid flows on.
 * :class:`SuctionPhysics`: ids and views by name, the organ elevations, ray casts against the organ only
-  (``mj_ray`` with the organ's geom group), the nozzle ray, the cannula-organ contact force and the camera pose.
+  (``mj_ray`` with the organ's geom group), and the cannula-organ contact force.
 """
 
 from __future__ import annotations
@@ -101,18 +101,15 @@ def _id(model, obj, name):
 
 
 class SuctionPhysics:
-    """Typed access to the organ, the cannula and the endoscope of the CleaningSuction model."""
+    """Typed access to the organ and the cannula nozzle of the CleaningSuction model."""
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, camera: str = "endoscope"):
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
         self.model, self.data = model, data
         J = mujoco.mjtObj
         self.organ_gid = _id(model, J.mjOBJ_GEOM, "organ")
         self.hfield_id = _id(model, J.mjOBJ_HFIELD, "organ")
         self.texture_id = _id(model, J.mjOBJ_TEXTURE, "organ_surface")
         self.nozzle_gid = _id(model, J.mjOBJ_GEOM, "cannula_nozzle")
-        self.nozzle_sid = _id(model, J.mjOBJ_SITE, "cannula_nozzle")
-        self.cam_id = _id(model, J.mjOBJ_CAMERA, camera)
-        self.tip_bid = _id(model, J.mjOBJ_BODY, "tool_tip")
         n = model.hfield_nrow[self.hfield_id]
         if n != GRID or model.hfield_ncol[self.hfield_id] != GRID:
             raise ValueError(f"the organ hfield must be {GRID} x {GRID}")
@@ -123,7 +120,6 @@ class SuctionPhysics:
         self._geomgroup[ORGAN_GROUP] = 1
         self._geomid = np.zeros(1, dtype=np.int32)
         self._force = np.zeros(6)
-        self.fovy = float(model.cam_fovy[self.cam_id])
 
     # ------------------------------------------------------------------ organ
     def vertex_grid(self) -> tuple[np.ndarray, np.ndarray]:
@@ -151,16 +147,6 @@ class SuctionPhysics:
         """Distance along the unit ``direction`` from ``origin`` to the organ surface, or -1 if it misses."""
         return mujoco.mj_ray(self.model, self.data, origin, direction, self._geomgroup, 1, -1, self._geomid)
 
-    def nozzle_ray(self) -> tuple[np.ndarray, np.ndarray]:
-        """Origin (the nozzle, on the tip) and unit direction (``z_c``, along the shaft) of the irrigation jet."""
-        d = self.data
-        return d.site_xpos[self.nozzle_sid].copy(), d.site_xmat[self.nozzle_sid].reshape(3, 3)[:, 2].copy()
-
-    def tip_frame(self) -> tuple[np.ndarray, np.ndarray]:
-        """World position and rotation (columns ``x_c, y_c, z_c``) of the tool-tip frame ``F_c``."""
-        d = self.data
-        return d.xpos[self.tip_bid].copy(), d.xmat[self.tip_bid].reshape(3, 3).copy()
-
     # ------------------------------------------------------------------ contacts
     def tissue_force(self) -> float:
         """Magnitude (N) of the summed contact force between the cannula nozzle and the organ (MuJoCo contacts)."""
@@ -171,8 +157,3 @@ class SuctionPhysics:
                 mujoco.mj_contactForce(self.model, d, i, self._force)
                 total += c.frame.reshape(3, 3).T @ self._force[:3]
         return float(np.linalg.norm(total))
-
-    # ------------------------------------------------------------------ camera
-    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        d = self.data
-        return d.cam_xpos[self.cam_id].copy(), d.cam_xmat[self.cam_id].copy()

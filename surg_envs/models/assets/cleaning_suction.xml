@@ -12,10 +12,13 @@
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast"/>
   <size memory="4M"/>
+  <!-- fixed statistics: the parked spot markers (z = -10 m) must not set the scene extent, hence the clip planes -->
+  <statistic center="0 0 0.2" extent="1.0"/>
 
   <include file="common/visual.xml"/>
   <visual>
     <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
+    <map znear="0.005"/>
   </visual>
 
   <default>
@@ -30,6 +33,7 @@
     <texture name="organ_surface" type="2d" builtin="flat" rgb1="0.62 0.22 0.18" width="48" height="48"/>
     <material name="organ_surface" texture="organ_surface" texrepeat="1 1" specular="0.3" shininess="0.3"
               reflectance="0"/>
+    <material name="laser_spot" rgba="0.1 1.0 0.1 1" emission="1"/>
   </asset>
 
   <worldbody>
@@ -41,6 +45,9 @@
     <geom name="organ" type="hfield" hfield="organ" pos="0 0 0.11" material="organ_surface" group="2"
           contype="0" conaffinity="1" condim="3" friction="0.3 0.005 0.0001" solref="-400 -10"
           solimp="0.9 0.95 0.002 0.5 2"/>
+    <!-- the laser spots, moved onto the tissue every step by LaserSpots (emissive dots in the image) -->
+    <body name="spot_1" mocap="true" pos="0 0 -10"><site name="spot_1" size="0.0012" material="laser_spot"/></body>
+    <body name="spot_2" mocap="true" pos="0 0 -10"><site name="spot_2" size="0.0012" material="laser_spot"/></body>
     <!-- fixed laparoscope through a second port, looking at the patch -->
     <camera name="endoscope" pos="0.0 -0.14 0.25" xyaxes="1 0 0 0 0.651 0.759" fovy="50"/>
   </worldbody>

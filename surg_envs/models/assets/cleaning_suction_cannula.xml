@@ -20,7 +20,11 @@
       <geom name="laser_2" type="cylinder" fromto="0 0.004 -0.012 0 0.004 -0.002" size="0.0012"
             material="cannula_steel"/>
       <geom name="led" type="sphere" pos="0.004 0 0" size="0.0012" material="cannula_led"/>
-      <site name="nozzle" pos="0 0 0" size="0.001"/>
+      <!-- emitters: each casts along its +z (= z_c); surg_envs/sensors/laser_spot.py: LaserSpots -->
+      <site name="nozzle" pos="0 0 0" size="0.0005" group="4"/>
+      <site name="laser_1" pos="0 -0.004 0" size="0.0005" group="4"/>
+      <site name="laser_2" pos="0 0.004 0" size="0.0005" group="4"/>
+      <site name="led" pos="0.004 0 0" size="0.0005" group="4"/>
     </body>
   </worldbody>
 </mujoco>
