@@ -11,13 +11,15 @@ from collections.abc import Mapping
 from baselines.heart.policies import DuindamSastryPolicy, HeartFeedbackPolicy, HeartPerfectPolicy, LinearSumPolicy
 from baselines.trocar.hybrid_force_motion import HybridAdaptivePolicy, HybridConstantPolicy, HybridLeastSquaresPolicy
 from baselines.simple import RandomPolicy, ZeroPolicy
+from baselines.suction.sweep_and_suction import SweepAndSuctionPolicy, SweepNoForcePolicy
 from surg_envs.policy import Policy
 from surg_envs.registration import ENVS, entry
 
 POLICIES: dict[str, type[Policy]] = {
     cls.name: cls
     for cls in (ZeroPolicy, RandomPolicy, HybridConstantPolicy, HybridLeastSquaresPolicy, HybridAdaptivePolicy,
-                DuindamSastryPolicy, HeartFeedbackPolicy, LinearSumPolicy, HeartPerfectPolicy)
+                DuindamSastryPolicy, HeartFeedbackPolicy, LinearSumPolicy, HeartPerfectPolicy,
+                SweepAndSuctionPolicy, SweepNoForcePolicy)
 }
 
 

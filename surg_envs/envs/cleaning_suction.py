@@ -75,7 +75,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
       ``-pump * suction_rate`` m^3/s when the nozzle is within ``suction_reach`` of the surface (along the axis).
       Sucking while the nozzle touches the tissue (MuJoCo contact force above ``contact_threshold``) is penalised
       (``tissue_suction``) and costs.
-    * The cannula nozzle collides with the organ (soft contact, 400 N/m per contact); ``info["tissue_force_N"]``
+    * The cannula nozzle collides with the organ (soft contact); ``info["tissue_force_N"]``
       is the magnitude of the summed contact force.
 
     ## Action space
@@ -133,7 +133,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
 
     ## Arguments
     The arm's (``TrocarArm``, see TrocarTeleop-v0; here ``depth_range`` defaults to (0.06, 0.10) m, which keeps
-    the tip 5-11 cm above the organ), ``control_freq`` (50 Hz), ``physics_dt``, ``horizon_s`` (90), ``obs_mode``,
+    the tip 5-11 cm above the organ), ``control_freq`` (50 Hz), ``physics_dt``, ``horizon_s`` (150), ``obs_mode``,
     ``obs_width``/``obs_height`` (84), ``width``/``height`` (feature image size, 640 x 480), ``region`` (polygon
     px or None), ``organ_pose`` (:class:`OrganPose` or None: drawn), ``map_shape`` ((12, 16)), ``max_flow``
     (2e-6 m^3/s), ``suction_rate`` (5e-6 m^3/s), ``suction_radius`` (5e-3 m), ``suction_reach`` (0.015 m),
@@ -152,7 +152,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         *,
         control_freq: float = 50.0,
         physics_dt: float = 0.002,
-        horizon_s: float = 90.0,
+        horizon_s: float = 150.0,
         obs_mode: str = "features",
         obs_width: int = 84,
         obs_height: int = 84,

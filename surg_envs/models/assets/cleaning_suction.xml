@@ -41,10 +41,10 @@
            diffuse="0.5 0.5 0.5"/>
     <light name="scope_light" pos="0.0 -0.14 0.255" dir="0 0.76 -0.65" castshadow="false" diffuse="0.4 0.4 0.4"/>
     <geom name="floor" type="plane" size="2 2 0.05" material="floor"/>
-    <!-- the organ: soft contact (stiffness 400 N/m, damping 10 N s/m per contact), tissue-like friction -->
+    <!-- the organ: soft contact (direct stiffness 400 N/m and damping 10 N s/m per contact, impedance 0.5-0.6 over 5 mm), tissue-like friction -->
     <geom name="organ" type="hfield" hfield="organ" pos="0 0 0.11" material="organ_surface" group="2"
           contype="0" conaffinity="1" condim="3" friction="0.3 0.005 0.0001" solref="-400 -10"
-          solimp="0.9 0.95 0.002 0.5 2"/>
+          solimp="0.5 0.6 0.005 0.5 2"/>
     <!-- the laser spots, moved onto the tissue every step by LaserSpots (emissive dots in the image) -->
     <body name="spot_1" mocap="true" pos="0 0 -10"><site name="spot_1" size="0.0012" material="laser_spot"/></body>
     <body name="spot_2" mocap="true" pos="0 0 -10"><site name="spot_2" size="0.0012" material="laser_spot"/></body>

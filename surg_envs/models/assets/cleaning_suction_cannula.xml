@@ -12,14 +12,14 @@
   </asset>
   <worldbody>
     <body name="tip">
-      <geom name="tube" type="cylinder" fromto="0 0 -0.03 0 0 -0.0025" size="0.0025" material="cannula_steel"/>
+      <geom name="tube" type="cylinder" fromto="0 0 -0.03 0 0 -0.0025" size="0.0025" material="cannula_steel" contype="0" conaffinity="0"/>
       <geom name="nozzle" type="sphere" pos="0 0 -0.0025" size="0.0025" material="cannula_steel"
             contype="1" conaffinity="0" condim="3"/>
       <geom name="laser_1" type="cylinder" fromto="0 -0.004 -0.012 0 -0.004 -0.002" size="0.0012"
-            material="cannula_steel"/>
+            material="cannula_steel" contype="0" conaffinity="0"/>
       <geom name="laser_2" type="cylinder" fromto="0 0.004 -0.012 0 0.004 -0.002" size="0.0012"
-            material="cannula_steel"/>
-      <geom name="led" type="sphere" pos="0.004 0 0" size="0.0012" material="cannula_led"/>
+            material="cannula_steel" contype="0" conaffinity="0"/>
+      <geom name="led" type="sphere" pos="0.004 0 0" size="0.0012" material="cannula_led" contype="0" conaffinity="0"/>
       <!-- emitters: each casts along its +z (= z_c); surg_envs/sensors/laser_spot.py: LaserSpots -->
       <site name="nozzle" pos="0 0 0" size="0.0005" group="4"/>
       <site name="laser_1" pos="0 -0.004 0" size="0.0005" group="4"/>

@@ -1,0 +1,235 @@
+"""Sweep-and-suction: the cleaning controller of CleaningSuction-v0 (Krupa et al., Introduction and Fig. 1).
+
+"The surgeon delimits the surface to be cleaned up on the screen and the robot autonomously performs the
+cleaning-suction process": first a boustrophedon sweep of the irrigation jet over the outlined region, then suction
+of the remaining liquid, pool by pool.
+
+* **Identification** (Eq. 8, :class:`baselines.clamping.image_jacobian.ProbeIdentifier`): constant-velocity probes on
+  ``omega_x`` and ``omega_y`` identify the ``(u_c, v_c)`` block of the image Jacobian (``J_i12, J_i13, J_i22,
+  J_i23``, the entries of the clamping controller's second stage). The spot centre ``(u_c, v_c)`` is the image of the
+  shaft axis on the tissue, i.e. of the jet's impact.
+* **Sweep**: waypoints from :func:`surg_envs.geometry.polygon.raster_waypoints` over the outline seen in the
+  observation, tracked by Eq. 9 on that block, ``W* = J^-1 sat(lambda (p* - p))`` with the image velocity
+  saturated at ``sweep_speed_px`` (so the jet's speed over the tissue, hence its dwell, is set in the image); the pump
+  irrigates throughout.
+* **Suction**: after ``settle_s`` (the liquid runs and pools), pools are read from the observation's image-space
+  liquid map (4-connected blocks above ``pool_min_ul``) and visited in order of volume: servo the spot onto the pool,
+  descend along the shaft until the F/T sensor feels the tissue (axial force above ``touch_N``), retract for
+  ``retract_s``, suck (following the pool's centroid) until its blocks are below ``pool_min_ul`` or ``suck_max_s``
+  passed. When no pool is left the pump stops and the tool holds still.
+
+Every 4-DOF command ``W*`` goes through the trocar force loop of Eq. 5 (:class:`baselines.trocar.compliance.
+TrocarCompliance` with the Appendix 1 least-squares depth estimate), as the clamping controller does; the
+comparator ``sweep_no_force`` pivots about a constant depth ``d0`` with no force feedback.
+
+The policy reads only the observation and ``policy_params()``.
+"""
+
+from __future__ import annotations
+
+import math
+from types import MappingProxyType
+
+import numpy as np
+
+from baselines.clamping.image_jacobian import OMEGA_X, OMEGA_Y, STAGE_ENTRIES, U_C, V_C, ProbeIdentifier, \
+    probes_for_entries
+from baselines.clamping.visual_servo import eq9_command
+from baselines.trocar.compliance import TrocarCompliance
+from baselines.trocar.depth_estimation import ConstantDepth, LeastSquaresDepth
+from surg_envs.geometry.polygon import raster_waypoints
+from surg_envs.policy import Policy
+
+UV = (U_C, V_C)
+SWEEP_DOFS = (OMEGA_X, OMEGA_Y)
+
+
+def pools_from_map(liquid_map: np.ndarray, min_ul: float) -> list[tuple[float, float, float]]:
+    """Pools of an image-space liquid map (rows x cols, uL per block): 4-connected sets of blocks above ``min_ul``,
+    as ``(volume uL, row, col)`` (volume-weighted centroid, in block units), sorted by decreasing volume."""
+    wet = liquid_map > min_ul
+    labels = -np.ones(liquid_map.shape, dtype=int)
+    pools = []
+    for start in zip(*np.nonzero(wet)):
+        if labels[start] >= 0:
+            continue
+        stack, cells = [start], []
+        labels[start] = len(pools)
+        while stack:
+            r, c = stack.pop()
+            cells.append((r, c))
+            for rr, cc in ((r + 1, c), (r - 1, c), (r, c + 1), (r, c - 1)):
+                if 0 <= rr < wet.shape[0] and 0 <= cc < wet.shape[1] and wet[rr, cc] and labels[rr, cc] < 0:
+                    labels[rr, cc] = len(pools)
+                    stack.append((rr, cc))
+        rc = np.array(cells, dtype=float)
+        w = liquid_map[tuple(rc.astype(int).T)]
+        pools.append((float(w.sum()), float(w @ rc[:, 0] / w.sum()), float(w @ rc[:, 1] / w.sum())))
+    return sorted(pools, key=lambda p: -p[0])
+
+
+class SweepAndSuctionPolicy(Policy):
+    """Identification, raster sweep with irrigation, suction of the pools by volume; Eq. 5 force loop around it.
+
+    Parameters: ``k`` (force-loop damping, 1e-3 m/(s N)), ``d0`` (initial depth estimate, 0.08 m), ``force_loop``
+    (True), ``spacing_px`` (sweep line spacing, 16), ``sweep_speed_px`` (40 px/s), ``gain`` lambda (2.0 1/s),
+    ``tol_px`` (waypoint reached, 6), ``probe_speed`` (1.5 deg/s), ``probe_s`` (1.0 s), ``settle_s`` (2.0 s),
+    ``pool_min_ul`` (40 uL per block), ``descend_speed`` (3 mm/s), ``touch_N`` (0.3 N), ``retract_s`` (0.5 s),
+    ``suck_max_s`` (8 s), ``max_pools`` (6).
+    """
+
+    name = "sweep_and_suction"
+    supported_envs = ()
+    requires_env_params = frozenset({"control_dt", "obs_layout", "twist_scale", "shaft_length", "action_mode",
+                                     "image_size", "map_shape"})
+    requires_action_mode = "tip_twist"
+    defaults = MappingProxyType({
+        "k": 1e-3, "d0": 0.08, "force_loop": True, "spacing_px": 16.0, "sweep_speed_px": 40.0, "gain": 2.0,
+        "tol_px": 6.0, "probe_speed": math.radians(1.5), "probe_s": 1.0, "settle_s": 2.0, "pool_min_ul": 40.0,
+        "descend_speed": 0.003, "touch_N": 0.3, "retract_s": 0.5, "suck_max_s": 8.0, "max_pools": 6})
+
+    def __init__(self, observation_space, action_space, env_params=None, **params):
+        super().__init__(observation_space, action_space, env_params, **params)
+        p, q = self.env_params, self.params
+        for name in ("spacing_px", "sweep_speed_px", "gain", "tol_px", "probe_speed", "probe_s", "descend_speed",
+                     "touch_N"):
+            if not q[name] > 0:
+                raise ValueError(f"{name} must be > 0, got {q[name]!r}")
+        if not 0.0 <= q["d0"] <= p["shaft_length"]:
+            raise ValueError(f"d0 must be in [0, {p['shaft_length']}] m, got {q['d0']}")
+        lay = p["obs_layout"]
+        self._sl = {name: slice(*lay[name]) for name in ("ft_force", "ft_torque", "features", "feature_valid",
+                                                          "outline_n", "outline", "liquid_map")}
+        self.dt = float(p["control_dt"])
+        self.width, self.height = p["image_size"]
+        self.map_shape = tuple(p["map_shape"])
+        self._inv_scale = 1.0 / np.asarray(p["twist_scale"], dtype=float)
+        if q["force_loop"]:
+            depth = LeastSquaresDepth(q["d0"], self.dt, p["shaft_length"])
+            self.compliance = TrocarCompliance(q["k"], depth)
+        else:
+            self.compliance = TrocarCompliance(0.0, ConstantDepth(q["d0"], self.dt))
+
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self.compliance.reset()
+        q = self.params
+        self.phase = "identify"
+        self.J = np.zeros((4, 4))
+        speeds = np.full(4, q["probe_speed"])
+        self.identifier = ProbeIdentifier(probes_for_entries(STAGE_ENTRIES["uv"], speeds, q["probe_s"]))
+        self.waypoints = None
+        self.index = 0
+        self.timer = 0.0
+        self.pool = None
+        self.pools_done = 0
+        self.f_z0 = None
+
+    # ------------------------------------------------------------------ helpers
+    def _servo(self, s, target) -> np.ndarray:
+        """Eq. 9 on the (u_c, v_c) block with the image velocity saturated at ``sweep_speed_px``."""
+        e = np.zeros(4)
+        e[list(UV)] = np.asarray(target) - s[list(UV)]
+        rate = self.params["gain"] * e
+        norm = math.hypot(rate[0], rate[1])
+        cap = self.params["sweep_speed_px"]
+        if norm > cap:
+            rate *= cap / norm
+        return eq9_command(self.J, rate, 1.0, UV, SWEEP_DOFS)
+
+    def _block_to_px(self, row: float, col: float) -> np.ndarray:
+        mr, mc = self.map_shape
+        return np.array([(col + 0.5) * self.width / mc, (row + 0.5) * self.height / mr])
+
+    def _pools(self, obs) -> list:
+        lm = obs[self._sl["liquid_map"]].reshape(self.map_shape)
+        return pools_from_map(lm, self.params["pool_min_ul"])
+
+    # ------------------------------------------------------------------ act
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation, dtype=float)
+        s = obs[self._sl["features"]]
+        valid = obs[self._sl["feature_valid"]] > 0.5
+        f = obs[self._sl["ft_force"]]
+        w, pump = self._command(obs, s, valid, f)
+        twist = self.compliance.tip_twist(f[:2], obs[self._sl["ft_torque"]][:2], w)
+        self._estimates = {"d_hat": self.compliance.d_hat}
+        a = np.empty(7, dtype=np.float32)
+        a[:6] = np.clip(twist * self._inv_scale, -1.0, 1.0)
+        a[6] = pump
+        return a
+
+    def _command(self, obs, s, valid, f) -> tuple[np.ndarray, float]:
+        q, dt = self.params, self.dt
+        zero = np.zeros(4)
+        if self.phase == "identify":
+            w = self.identifier.step(s, dt, valid)
+            if w is not None:
+                return w, 0.0
+            if self.identifier.failed:
+                self.phase = "done"
+                return zero, 0.0
+            self.J = self.identifier.fill(self.J)
+            n = int(round(obs[self._sl["outline_n"]][0]))
+            outline = obs[self._sl["outline"]].reshape(-1, 2)[:n]
+            self.waypoints = raster_waypoints(outline, q["spacing_px"], step=q["spacing_px"])
+            self.phase = "sweep"
+        if self.phase == "sweep":
+            if not valid[[U_C, V_C]].all():
+                return zero, 1.0
+            target = self.waypoints[self.index]
+            if math.hypot(*(target - s[list(UV)])) < q["tol_px"]:
+                self.index += 1
+                if self.index == len(self.waypoints):
+                    self.phase, self.timer = "settle", 0.0
+                    return zero, 0.0
+                target = self.waypoints[self.index]
+            return self._servo(s, target), 1.0
+        self.timer += dt
+        if self.phase == "settle":
+            if self.timer >= q["settle_s"]:
+                self._next_pool(obs)
+            return zero, 0.0
+        if self.phase == "approach":
+            if not valid[[U_C, V_C]].all():
+                return zero, 0.0
+            target = self._block_to_px(*self.pool[1:])
+            if math.hypot(*(target - s[list(UV)])) < q["tol_px"]:
+                self.phase, self.timer, self.f_z0 = "descend", 0.0, f[2]
+            return self._servo(s, target), 0.0
+        if self.phase == "descend":
+            if abs(f[2] - self.f_z0) > q["touch_N"] or self.timer > 40.0:
+                self.phase, self.timer = "retract", 0.0
+                return zero, 0.0
+            return np.array([q["descend_speed"], 0.0, 0.0, 0.0]), 0.0
+        if self.phase == "retract":
+            if self.timer >= q["retract_s"]:
+                self.phase, self.timer = "suck", 0.0
+            return np.array([-q["descend_speed"], 0.0, 0.0, 0.0]), 0.0
+        if self.phase == "suck":
+            pools = self._pools(obs)
+            near = [p for p in pools if math.hypot(p[1] - self.pool[1], p[2] - self.pool[2]) <= 1.5]
+            if not near or self.timer >= q["suck_max_s"]:
+                self.pools_done += 1
+                self._next_pool(obs)
+                return zero, 0.0
+            self.pool = near[0]
+            w = self._servo(s, self._block_to_px(*self.pool[1:])) if valid[[U_C, V_C]].all() else zero
+            return w, -1.0
+        return zero, 0.0
+
+    def _next_pool(self, obs) -> None:
+        pools = self._pools(obs)
+        if not pools or self.pools_done >= self.params["max_pools"]:
+            self.phase = "done"
+            return
+        self.pool = pools[0]
+        self.phase, self.timer = "approach", 0.0
+
+
+class SweepNoForcePolicy(SweepAndSuctionPolicy):
+    """The comparator: the same sweep and suction, pivoting about the constant depth ``d0`` with no trocar force
+    feedback (``force_loop=False``)."""
+
+    name = "sweep_no_force"
+    defaults = MappingProxyType({**SweepAndSuctionPolicy.defaults, "force_loop": False})
