@@ -1,0 +1,161 @@
+"""CleaningSuction-v0: scene, liquid coupling, bad input, observation contract, controllers."""
+
+import copy
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from baselines.registry import policy_for
+from surg_envs.models.suction import OrganPose
+from surg_envs.physiology.surface_liquid import LiquidLayer
+
+ENV_ID = "SurgEnvs/CleaningSuction-v0"
+SQUARE = [(260, 200), (380, 200), (380, 300), (260, 300)]
+
+
+def _zero(pump=0.0):
+    a = np.zeros(7, dtype=np.float32)
+    a[6] = pump
+    return a
+
+
+def test_region_projects_onto_organ_and_maps_see_it(make):
+    env = make(ENV_ID, region=SQUARE, organ_pose=OrganPose())
+    obs, info = env.reset(seed=0)
+    u = env.unwrapped
+    assert u._region_mask.sum() > 100
+    sl = u.layout.slices
+    np.testing.assert_allclose(obs[sl["outline"]][:8], np.ravel(SQUARE))
+    assert obs[sl["outline_n"]][0] == 4
+    cov = obs[sl["coverage_map"]]
+    assert (cov == 0).sum() > 0 and (cov == -1).sum() > 0  # region blocks dirty, other blocks flagged
+    assert info["coverage"] == 0.0
+
+
+@pytest.mark.parametrize("region, match", [
+    ([(100, 100), (300, 300), (300, 100), (100, 300)], "self-intersecting"),
+    ([(100, 100), (700, 100), (300, 300)], "off the image"),
+    ([(0, 0), (60, 0), (60, 40), (0, 40)], "outside the organ"),
+    ([(300, 240), (304, 240), (302, 243)], "too small"),
+])
+def test_bad_regions(region, match):
+    with pytest.raises(ValueError, match=match):
+        env = gym.make(ENV_ID, region=region)
+        env.reset(seed=0)
+
+
+def test_bad_kwargs():
+    with pytest.raises(ValueError, match="obs_mode"):
+        gym.make(ENV_ID, obs_mode="depth")
+    with pytest.raises(ValueError, match="max_flow"):
+        gym.make(ENV_ID, max_flow=-1.0)
+    with pytest.raises(ValueError, match="liquid_kwargs may not set 'heights'"):
+        gym.make(ENV_ID, liquid_kwargs={"heights": 0})
+    with pytest.raises(ValueError, match="organ_pose"):
+        gym.make(ENV_ID, organ_pose=(0.1, 0.2))
+    env = gym.make(ENV_ID)
+    with pytest.raises(ValueError, match="reset options"):
+        env.reset(seed=0, options={"coverage": 1})
+
+
+def test_irrigation_conserves_liquid_and_cleans_where_the_jet_points(make):
+    env = make(ENV_ID, region=SQUARE, organ_pose=OrganPose())
+    env.reset(seed=1)
+    u = env.unwrapped
+    for _ in range(150):
+        _, _, _, _, info = env.step(_zero(1.0))
+    lq = u.liquid
+    err_l, err_c = lq.conservation_error()
+    assert err_l < 1e-9 and err_c < 1e-9
+    jetted = 150 * u.control_dt * u.max_flow
+    assert info["liquid_jetted_m3"] == pytest.approx(jetted, rel=1e-9)
+    assert lq.liquid_in + info["jet_missed_m3"] == pytest.approx(jetted, rel=1e-9)
+    # the cleaned cells are around the jet's impact (the nozzle-axis ray cast)
+    impact = u._impact
+    X, Y = lq.cell_centres()
+    clean = (lq.contamination < lq.clean_threshold) & u._region_mask  # the region starts dirty everywhere
+    assert clean.any()
+    r = np.hypot(X[clean] - impact[0], Y[clean] - impact[1])
+    assert r.max() < 0.012
+    assert info["coverage"] > 0
+
+
+def test_suction_needs_the_nozzle_near_the_surface(make):
+    env = make(ENV_ID, region=SQUARE, organ_pose=OrganPose())
+    env.reset(seed=2)
+    u = env.unwrapped
+    for _ in range(50):
+        env.step(_zero(1.0))
+    assert u._nozzle_distance > u.suction_reach
+    for _ in range(50):
+        _, _, _, _, info = env.step(_zero(-1.0))
+    assert info["liquid_sucked_m3"] == 0.0
+
+
+def test_pressing_the_tissue_is_measured_and_sucking_it_costs(make):
+    env = make(ENV_ID, region=SQUARE, organ_pose=OrganPose(), depth=0.07)
+    env.reset(seed=3)
+    a = _zero(-1.0)
+    a[2] = 0.1  # 5 mm/s down the shaft
+    info = {}
+    for _ in range(1500):
+        _, _, term, _, info = env.step(a)
+        if info["tissue_force_N"] > 0.2 or term:
+            break
+    assert info["tissue_force_N"] > 0.2
+    assert info["sucking_tissue"] and info["cost"] == 1.0
+    assert info["reward_terms"]["tissue_suction"] == 1.0
+
+
+def test_liquid_layer_pickles_with_its_views():
+    layer = LiquidLayer.flat((8, 8), 1e-3, slope=(0.1, 0.0))
+    layer.deposit(np.full((8, 8), 1e-3))
+    twin = pickle.loads(pickle.dumps(layer))
+    clone = copy.deepcopy(layer)
+    for other in (layer, twin, clone):
+        other.step(0.01)
+    np.testing.assert_array_equal(layer.depth, twin.depth)
+    np.testing.assert_array_equal(layer.depth, clone.depth)
+    assert twin.conservation_error()[0] < 1e-12
+
+
+def test_policy_params_hide_the_hidden_state(make):
+    env = make(ENV_ID)
+    p = env.unwrapped.policy_params()
+    for key in p:
+        assert not any(w in key for w in ("depth", "stiffness", "organ", "region_mask", "impact"))
+    obs_a, _ = env.reset(seed=0, options={"depth": 0.07, "region": SQUARE})
+    obs_b, _ = env.reset(seed=0, options={"depth": 0.09, "region": SQUARE})
+    assert obs_a.shape == obs_b.shape and set(env.unwrapped.policy_params()) == set(p)
+
+
+def test_pixels_mode_shows_the_liquid(make):
+    env = make(ENV_ID, obs_mode="pixels", region=SQUARE, organ_pose=OrganPose(), obs_width=96, obs_height=72)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert obs["state"].shape == env.observation_space["state"].shape
+    before = obs["image"].astype(int)
+    for _ in range(100):
+        obs, *_ = env.step(_zero(1.0))
+    diff = np.abs(obs["image"].astype(int) - before).sum(axis=2)
+    assert (diff > 20).sum() > 5  # the irrigated spot changed colour
+
+
+def test_sweep_cleans_and_the_force_loop_lowers_lateral_force(make):
+    results = {}
+    for name in ("sweep_and_suction", "sweep_no_force", "zero"):
+        env = make(ENV_ID, region=SQUARE, organ_pose=OrganPose(), depth=0.09)
+        pol = policy_for(env, name)
+        obs, _ = env.reset(seed=4)
+        pol.reset(seed=0)
+        lat = 0.0
+        for _ in range(900):
+            obs, _, term, trunc, info = env.step(pol.act(obs))
+            lat = max(lat, info["lateral_force_N"])
+        results[name] = (info["coverage"], lat)
+    assert results["sweep_and_suction"][0] > 0.15
+    assert results["zero"][0] == 0.0
+    assert results["sweep_no_force"][0] > 0.1
+    assert results["sweep_and_suction"][1] < results["sweep_no_force"][1]
