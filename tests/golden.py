@@ -23,6 +23,7 @@ SEEDS = (0, 1, 2)
 POLICIES = {
     "SurgEnvs/TrocarTeleop-v0": ("zero", "random", "hybrid_ls"),
     "SurgEnvs/BeatingHeart-v0": ("zero", "random", "duindam_sastry"),
+    "SurgEnvs/CleaningSuction-v0": ("zero", "random", "sweep_and_suction"),
 }
 
 

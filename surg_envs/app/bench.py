@@ -167,6 +167,62 @@ def estimator_costs(quick: bool = False) -> dict:
     return out
 
 
+SUCTION_ID = "SurgEnvs/CleaningSuction-v0"
+
+
+def liquid_share(n: int, seed: int = 0) -> dict:
+    """CleaningSuction-v0: wall time of the liquid model (``LiquidLayer.step`` and the coverage update, i.e. the
+    env's ``_step_liquid``) against the whole ``env.step``, at the default grid, with the pump alternating between
+    irrigation and suction every 2 s and small random arm motions. Target (issue 13): share <= 0.5."""
+    env = gym.make(SUCTION_ID)
+    u = env.unwrapped
+    spent = [0.0]
+    original = u._step_liquid
+
+    def timed():
+        t0 = time.perf_counter()
+        original()
+        spent[0] += time.perf_counter() - t0
+
+    u._step_liquid = timed
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-0.05, 0.05, size=(n, 7)).astype(np.float32)
+    actions[:, 6] = np.where((np.arange(n) // 100) % 2 == 0, 1.0, -1.0)
+    env.reset(seed=seed)
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    total = time.perf_counter() - t0
+    env.close()
+    return {"grid": list(u.liquid.shape), "env_step_us": total / n * 1e6, "liquid_us": spent[0] / n * 1e6,
+            "liquid_share": spent[0] / total}
+
+
+def liquid_grid_costs(steps: int, sizes=(24, 32, 48), dt: float = 0.02) -> list[dict]:
+    """``LiquidLayer.step`` alone per grid size (a tilted 12 cm patch, the jet sweeping a line and the suction tip
+    following it, step ``dt``), with and without suspended-load transport, and the balance errors at the end."""
+    from surg_envs.physiology.surface_liquid import LiquidLayer
+
+    rows = []
+    for n in sizes:
+        for carry in (True, False):
+            layer = LiquidLayer.flat((n, n), 0.12 / n, slope=(0.15, 0.05), carry_contaminant=carry)
+            mask = np.zeros(layer.shape, bool)
+            mask[n // 5: 4 * n // 5, n // 4: 3 * n // 4] = True
+            layer.reset(np.random.default_rng(0), mask)
+            t0 = time.perf_counter()
+            for k in range(steps):
+                x = 0.03 + 0.06 * (0.5 + 0.5 * np.sin(0.01 * k))
+                layer.step(dt, jet=(x, 0.06, 2e-6), suction=(x - 0.01, 0.05))
+            us = (time.perf_counter() - t0) / steps * 1e6
+            err_l, err_c = layer.conservation_error()
+            rows.append({"grid": n, "carry_contaminant": carry, "flow_substeps": layer.substeps_for(dt),
+                         "step_us": us, "liquid_balance_error": err_l, "contamination_balance_error": err_c})
+    return rows
+
+
 def run(quick: bool = False, envs: list[str] | None = None, progress: bool = True) -> dict:
     n = 300 if quick else 20000
     repeats = 1 if quick else 3
@@ -214,7 +270,17 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
         results["envs"][env_id] = r
     results["heart_estimator"] = estimator_costs(quick)
     log(f"heart estimator: {results['heart_estimator']}")
+    if envs is None or SUCTION_ID in envs:
+        results["liquid"] = {"share": _repeat_dict(lambda: liquid_share(300 if quick else 3000), repeats),
+                             "grids": liquid_grid_costs(100 if quick else 2000)}
+        log(f"liquid model: {results['liquid']['share']}")
     return results
+
+
+def _repeat_dict(fn: Callable[[], dict], repeats: int) -> dict:
+    """Repeat ``fn`` and give min/median/max of each numeric entry (other entries from the first run)."""
+    runs = [fn() for _ in range(repeats)]
+    return {k: (_stats([r[k] for r in runs]) if isinstance(v, float) else v) for k, v in runs[0].items()}
 
 
 def _m(d: dict | None, key: str = "median", fmt: str = "{:,.0f}") -> str:
@@ -267,6 +333,21 @@ def markdown(results: dict) -> str:
             e = est[basis]
             lines.append(f"| {basis} | {e['batch_fit_s']:.3f} | {e['batch_fit_fraction_of_real_time']:.3f} | "
                          f"{e['recursive_update_us']:.0f} | {e['solve_from_sums_ms']:.1f} |")
+    liq = results.get("liquid")
+    if liq:
+        sh = liq["share"]
+        lines += ["", f"CleaningSuction-v0 liquid model at the default {sh['grid'][0]} x {sh['grid'][1]} grid "
+                  "(target: at most half of the env step):", "",
+                  "| env step (us, median) | liquid model (us, median) | share (min / median / max) |", "|---|---|---|",
+                  f"| {sh['env_step_us']['median']:.0f} | {sh['liquid_us']['median']:.0f} | "
+                  f"{sh['liquid_share']['min']:.2f} / {sh['liquid_share']['median']:.2f} / "
+                  f"{sh['liquid_share']['max']:.2f} |", "",
+                  "| grid | carry contaminant | flow sub-steps | LiquidLayer.step (us) | liquid balance error | "
+                  "contamination balance error |", "|---|---|---|---|---|---|"]
+        for r in liq["grids"]:
+            lines.append(f"| {r['grid']}x{r['grid']} | {r['carry_contaminant']} | {r['flow_substeps']} | "
+                         f"{r['step_us']:.0f} | {r['liquid_balance_error']:.1e} | "
+                         f"{r['contamination_balance_error']:.1e} |")
     return "\n".join(lines)
 
 
