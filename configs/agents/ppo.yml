@@ -30,3 +30,20 @@ SurgEnvs/BeatingHeart-v0:
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs: "dict(log_std_init=-2.0, net_arch=[128, 128])"
+
+# CleaningSuction: 453-element features observation (maps included), 7 actions (6 tip twist + pump); episodes of
+# up to 7500 steps (150 s at 50 Hz)
+SurgEnvs/CleaningSuction-v0:
+  n_timesteps: !!float 3e6
+  policy: 'MlpPolicy'
+  normalize: true
+  n_envs: 4
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.995
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: "dict(log_std_init=-1.5, net_arch=[256, 256])"

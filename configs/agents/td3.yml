@@ -28,3 +28,18 @@ SurgEnvs/BeatingHeart-v0:
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[128, 128])"
+
+SurgEnvs/CleaningSuction-v0:
+  n_timesteps: !!float 5e5
+  policy: 'MlpPolicy'
+  normalize: true
+  learning_starts: 2000
+  buffer_size: 500000
+  batch_size: 256
+  gamma: 0.995
+  learning_rate: !!float 1e-3
+  noise_type: 'normal'
+  noise_std: 0.1
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[256, 256])"
