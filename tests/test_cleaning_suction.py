@@ -159,3 +159,18 @@ def test_sweep_cleans_and_the_force_loop_lowers_lateral_force(make):
     assert results["zero"][0] == 0.0
     assert results["sweep_no_force"][0] > 0.1
     assert results["sweep_and_suction"][1] < results["sweep_no_force"][1]
+
+
+def test_reproduction_writes_table_json_and_frames(tmp_path):
+    from surg_envs.app.reproductions import REPRODUCTIONS
+    from surg_envs.app.reproductions import cleaning_suction as rep
+
+    assert REPRODUCTIONS["cleaning-suction"] == rep.__name__
+    res = rep.run(episodes=1, horizon_s=2.0, outlines={"square": SQUARE}, poses={"level": OrganPose()},
+                  progress=False)
+    assert [r["policy"] for r in res["rows"]] == list(rep.POLICIES)
+    assert res["frames"] and res["frames"][0]["image"].shape == (480, 640, 3)
+    paths = rep.write(res, str(tmp_path))
+    table = open(paths["table"]).read()
+    assert "sweep_and_suction" in table and "coverage" in table
+    assert (tmp_path / "cleaning_suction.png").stat().st_size > 1000
