@@ -19,6 +19,8 @@ from importlib import resources
 import mujoco
 import numpy as np
 
+from surg_envs.models.trocar import _id
+
 SCENE_XML = "cleaning_suction.xml"
 CANNULA_XML = "cleaning_suction_cannula.xml"
 ORGAN_GROUP = 2  # geom group of the organ: the only group the rays see (no other geom is in it)
@@ -91,13 +93,6 @@ def organ_heights(pose: OrganPose, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
 
     return (BASE_Z + math.tan(pose.tilt_x) * X + math.tan(pose.tilt_y) * Y + DOME_HEIGHT * bump(pose.dome, DOME_WIDTH)
             - POCKET_DEPTH * bump(pose.pocket, POCKET_WIDTH))
-
-
-def _id(model, obj, name):
-    i = mujoco.mj_name2id(model, obj, name)
-    if i < 0:
-        raise KeyError(f"model has no {obj.name} named {name!r}")
-    return i
 
 
 class SuctionPhysics:
