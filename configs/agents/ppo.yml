@@ -31,7 +31,7 @@ SurgEnvs/BeatingHeart-v0:
   clip_range: 0.2
   policy_kwargs: "dict(log_std_init=-2.0, net_arch=[128, 128])"
 
-# CleaningSuction: 453-element features observation (maps included), 7 actions (6 tip twist + pump); episodes of
+# CleaningSuction: 438-element features observation (maps included), 7 actions (6 tip twist + pump); episodes of
 # up to 7500 steps (150 s at 50 Hz)
 SurgEnvs/CleaningSuction-v0:
   n_timesteps: !!float 3e6

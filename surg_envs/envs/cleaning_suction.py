@@ -85,7 +85,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
 
     ## Observation space
     ``obs_mode="features"`` (default): ``Box(float32)``; slices in ``policy_params()["obs_layout"]``. With the
-    default 12 x 16 maps (and 8 outline vertices) it has 453 elements:
+    default 12 x 16 maps (and 8 outline vertices) it has 438 elements:
 
     | index | name | unit | meaning |
     |-------|------|------|---------|
