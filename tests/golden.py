@@ -24,6 +24,7 @@ POLICIES = {
     "SurgEnvs/TrocarTeleop-v0": ("zero", "random", "hybrid_ls"),
     "SurgEnvs/TrocarTeleop-v1": ("zero", "random", "hybrid_ls"),
     "SurgEnvs/BeatingHeart-v0": ("zero", "random", "duindam_sastry"),
+    "SurgEnvs/CleaningSuction-v0": ("zero", "random", "sweep_and_suction"),
 }
 
 
