@@ -61,7 +61,7 @@ def test_bad_kwargs():
 
 
 def test_irrigation_conserves_liquid_and_cleans_where_the_jet_points(make):
-    env = make(ENV_ID, region=SQUARE, organ_pose=OrganPose())
+    env = make(ENV_ID, region=SQUARE, organ_pose=OrganPose(), shaft_tilt_deg=0.0)
     env.reset(seed=1)
     u = env.unwrapped
     for _ in range(150):

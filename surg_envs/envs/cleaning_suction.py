@@ -173,25 +173,9 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         hard_tissue_force_limit: float = 5.0,
         contact_threshold: float = 0.05,
         reward_weights: dict[str, float] | None = None,
-        depth=None,
-        depth_range=(0.06, 0.10),
-        stiffness=None,
-        stiffness_range=(300.0, 800.0),
-        wall_damping=5.0,
-        trocar_friction=0.0,
-        action_mode="tip_twist",
-        max_linear_velocity=0.05,
-        max_angular_velocity=0.35,
-        ft_force_noise_std=0.05,
-        ft_torque_noise_std=0.005,
-        ft_force_bias=0.0,
-        ft_torque_bias=0.0,
-        ft_bias_random_std=0.0,
-        ft_gravity_compensation=True,
-        force_limit=5.0,
-        hard_force_limit=20.0,
+        **arm_kwargs,
     ):
-        arm_kwargs = {k: v for k, v in locals().items() if k in ARM_KWARGS}
+        arm_kwargs.setdefault("depth_range", (0.06, 0.10))
         super().__init__("cleaning_suction.xml", control_freq, physics_dt, render_mode, width, height, "endoscope")
         # the scene with the cannula tip (MjSpec), replacing the plain scene the base class compiled
         self.model = build_model(physics_dt)
@@ -495,7 +479,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         cov, vol = self._maps()
         obs[sl["coverage_map"]] = cov
         obs[sl["liquid_map"]] = vol
-        self.arm.write_kinematics(obs, sl)
+        self.arm.write_kinematics(obs, sl, self.np_random)
         np.clip(obs, self.layout.low, self.layout.high, out=obs)
         if self.obs_mode == "features":
             return obs

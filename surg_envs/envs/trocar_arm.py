@@ -85,16 +85,24 @@ class TrocarArm:
     tare removes (``ft_gravity_compensation``). Joint readings carry encoder noise (``joint_position_noise_std``,
     ``joint_velocity_noise_std``). The episode starts at rest: joint velocities are zeroed after the settle.
 
-    Args: the keys of :data:`ARM_KWARGS` (documented in the envs' Arguments tables), and the env's
-    ``model``/``data``.
+    Args: the env's ``model``/``data`` and any of the keys of :data:`ARM_KWARGS` (their defaults there; documented
+    in the envs' Arguments tables). An env that adds nothing to the arm's arguments takes them as ``**arm_kwargs``
+    and passes them through.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, *, depth, depth_range, stiffness,
-                 stiffness_range, wall_damping, trocar_friction, action_mode, max_linear_velocity,
-                 max_angular_velocity, ft_force_noise_std, ft_torque_noise_std, ft_force_bias, ft_torque_bias,
-                 ft_bias_random_std, ft_gravity_compensation, force_limit, hard_force_limit, port_placement,
-                 port_position, tip_start_range, shaft_tilt_deg, max_shaft_tilt_deg, rigid_closure, closure_limit_m,
-                 payload_compensation, joint_position_noise_std, joint_velocity_noise_std):
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, **kwargs):
+        unknown = sorted(set(kwargs) - set(ARM_KWARGS))
+        if unknown:
+            raise TypeError(f"unknown trocar-arm argument(s) {unknown}; valid: {sorted(ARM_KWARGS)}")
+        a = {**ARM_KWARGS, **kwargs}
+        self._init(model, data, **a)
+
+    def _init(self, model, data, *, depth, depth_range, stiffness, stiffness_range, wall_damping, trocar_friction,
+              action_mode, max_linear_velocity, max_angular_velocity, ft_force_noise_std, ft_torque_noise_std,
+              ft_force_bias, ft_torque_bias, ft_bias_random_std, ft_gravity_compensation, force_limit,
+              hard_force_limit, port_placement, port_position, tip_start_range, shaft_tilt_deg, max_shaft_tilt_deg,
+              rigid_closure, closure_limit_m, payload_compensation, joint_position_noise_std,
+              joint_velocity_noise_std):
         self.fixed_depth = None if depth is None else check_number("depth", depth, *DEPTH_VALID)
         self.depth_range = check_range_pair("depth_range", depth_range, *DEPTH_VALID)
         self.fixed_stiffness = None if stiffness is None else check_number("stiffness", stiffness, *STIFFNESS_VALID)
