@@ -5,7 +5,7 @@ import pytest
 
 from surg_envs.physiology.pan_tompkins import (apply_rr_limits, classify_premature, detect_r_peaks_pt,
                                                detector_latency_s, pan_tompkins)
-from surg_envs.physiology.synthetic_signals import synthesize_ecg
+from surg_envs.physiology.synthetic_signals import synthesize_realistic_ecg
 
 MATCH_S = 0.075
 FS_LIST = (250, 360, 500, 1000)
@@ -39,7 +39,7 @@ def match(true_t, det_t, tol=MATCH_S):
 def test_sensitivity_and_positive_predictivity(condition, fs):
     tp = fn = fp = 0
     for seed in range(3):
-        e = synthesize_ecg(np.random.default_rng(seed), duration_s=40.0, fs=fs, **CONDITIONS[condition])
+        e = synthesize_realistic_ecg(np.random.default_rng(seed), duration_s=40.0, fs=fs, **CONDITIONS[condition])
         r = detect_r_peaks_pt(e.samples, fs)
         a, b, c = match(e.r_times, r / fs)
         tp, fn, fp = tp + a, fn + b, fp + c
@@ -48,14 +48,14 @@ def test_sensitivity_and_positive_predictivity(condition, fs):
 
 
 def test_r_peaks_are_located_on_the_r_wave_for_normal_and_premature_beats():
-    e = synthesize_ecg(np.random.default_rng(1), duration_s=40.0, fs=500, pvc_prob=0.2, wander_mv=1.0)
+    e = synthesize_realistic_ecg(np.random.default_rng(1), duration_s=40.0, fs=500, pvc_prob=0.2, wander_mv=1.0)
     r = detect_r_peaks_pt(e.samples, 500) / 500
     err = np.array([np.min(np.abs(r - t)) for t in e.r_times])
     assert np.percentile(err[~e.is_pvc], 95) < 0.006 and err[e.is_pvc].max() < 0.010
 
 
 def test_polarity_agnostic_and_scale_invariant():
-    e = synthesize_ecg(np.random.default_rng(4), duration_s=30.0, fs=360, pvc_prob=0.1, wander_mv=0.5)
+    e = synthesize_realistic_ecg(np.random.default_rng(4), duration_s=30.0, fs=360, pvc_prob=0.1, wander_mv=0.5)
     up = pan_tompkins(e.samples, 360)
     down = pan_tompkins(-e.samples, 360)
     micro = pan_tompkins(1000.0 * e.samples, 360)
@@ -66,7 +66,7 @@ def test_polarity_agnostic_and_scale_invariant():
 
 @pytest.mark.parametrize("fs", (250, 1000))
 def test_search_back_recovers_weak_beats(fs):
-    e = synthesize_ecg(np.random.default_rng(2), duration_s=40.0, fs=fs, noise_std_mv=0.01)
+    e = synthesize_realistic_ecg(np.random.default_rng(2), duration_s=40.0, fs=fs, noise_std_mv=0.01)
     t = np.arange(e.samples.size) / fs
     weak = e.r_times[5::6]
     gain = np.ones_like(t)
@@ -84,7 +84,7 @@ def test_search_back_recovers_weak_beats(fs):
 
 @pytest.mark.parametrize("fs", (250, 1000))
 def test_t_wave_discrimination_rejects_tall_t_waves(fs):
-    e = synthesize_ecg(np.random.default_rng(3), duration_s=40.0, fs=fs, heart_rate_bpm=60)
+    e = synthesize_realistic_ecg(np.random.default_rng(3), duration_s=40.0, fs=fs, heart_rate_bpm=60)
     t = np.arange(e.samples.size) / fs
     x = e.samples.copy()
     for tr in e.r_times:  # hyperacute T waves: 1.2 mV, sigma 45 ms, 270 ms after R
@@ -96,7 +96,7 @@ def test_t_wave_discrimination_rejects_tall_t_waves(fs):
 
 
 def test_refractory_period_keeps_one_detection_per_complex():
-    e = synthesize_ecg(np.random.default_rng(5), duration_s=30.0, fs=1000, pvc_prob=0.2, noise_std_mv=0.05)
+    e = synthesize_realistic_ecg(np.random.default_rng(5), duration_s=30.0, fs=1000, pvc_prob=0.2, noise_std_mv=0.05)
     r = detect_r_peaks_pt(e.samples, 1000)
     assert np.diff(r).min() > 0.2 * 1000
 
@@ -105,7 +105,7 @@ def test_refractory_period_keeps_one_detection_per_complex():
 def test_a_notched_complex_is_one_beat(fs):
     """An R' as steep as the R, 160 ms later (a notched, bundle-branch-block-like complex): the T-wave check
     does not reject it (same slope), only the 200 ms refractory period does."""
-    e = synthesize_ecg(np.random.default_rng(7), duration_s=30.0, fs=fs, heart_rate_bpm=60)
+    e = synthesize_realistic_ecg(np.random.default_rng(7), duration_s=30.0, fs=fs, heart_rate_bpm=60)
     t = np.arange(e.samples.size) / fs
     x = e.samples.copy()
     for tr in e.r_times:
@@ -116,17 +116,17 @@ def test_a_notched_complex_is_one_beat(fs):
 def test_latency_is_documented_and_similar_at_every_rate():
     lat = [detector_latency_s(fs) for fs in (100, 250, 360, 500, 1000, 2000)]
     assert all(0.15 < v < 0.25 for v in lat) and max(lat) - min(lat) < 0.03
-    assert pan_tompkins(synthesize_ecg(np.random.default_rng(0), 10.0, 360).samples, 360).latency_s == lat[2]
+    assert pan_tompkins(synthesize_realistic_ecg(np.random.default_rng(0), 10.0, 360).samples, 360).latency_s == lat[2]
 
 
 def test_premature_beats_are_flagged_from_detections():
-    e = synthesize_ecg(np.random.default_rng(6), duration_s=120.0, fs=360, pvc_prob=0.15, wander_mv=0.5)
+    e = synthesize_realistic_ecg(np.random.default_rng(6), duration_s=120.0, fs=360, pvc_prob=0.15, wander_mv=0.5)
     r = detect_r_peaks_pt(e.samples, 360) / 360
     assert r.size == e.r_times.size
     flags = classify_premature(r)
     assert e.is_pvc[2:].sum() >= 10
     np.testing.assert_array_equal(flags[2:], e.is_pvc[2:])  # the compensatory pauses are not flagged
-    assert not classify_premature(synthesize_ecg(np.random.default_rng(6), 60.0, 360).r_times).any()
+    assert not classify_premature(synthesize_realistic_ecg(np.random.default_rng(6), 60.0, 360).r_times).any()
 
 
 def test_rr_limits_drop_spurious_and_flag_gaps():
@@ -151,7 +151,7 @@ def test_bad_sampling_rate(fs, msg):
 
 
 def test_bad_samples():
-    x = synthesize_ecg(np.random.default_rng(0), 10.0, 360).samples
+    x = synthesize_realistic_ecg(np.random.default_rng(0), 10.0, 360).samples
     bad = x.copy()
     bad[100] = np.nan
     with pytest.raises(ValueError, match=r"ecg must contain only finite samples.*sample 100") as ei:

@@ -56,3 +56,11 @@ def test_cross_matches_numpy(rng):
     a, b = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
     np.testing.assert_allclose(se3.cross(a, b), np.cross(a, b), atol=1e-15)
     np.testing.assert_allclose(se3.cross(a[0], b[0]), np.cross(a[0], b[0]), atol=1e-15)
+
+
+def test_mat_rotation_angle_matches_the_quaternion_angle(rng):
+    r = rng.normal(size=(50, 3))
+    r *= (rng.uniform(1e-3, np.pi - 1e-3, 50) / np.linalg.norm(r, axis=1))[:, None]
+    ra, rb = se3.exp_so3(rng.normal(size=(50, 3))), se3.exp_so3(r)
+    np.testing.assert_allclose(se3.mat_rotation_angle(ra, ra @ rb), np.linalg.norm(r, axis=1), atol=1e-6)
+    assert se3.mat_rotation_angle(np.eye(3), np.eye(3)) == 0.0

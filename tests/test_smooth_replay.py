@@ -118,7 +118,7 @@ def test_end_refuses_times_outside_the_recording(recording):
 
 
 def test_quaternion_sign_flips_in_the_input_are_ignored(recording):
-    from surg_envs.physiology._so3 import mat_to_quat
+    from surg_envs.geometry.se3 import mat_to_quat
     q = mat_to_quat(recording.R)
     flipped = q * np.where(np.arange(q.shape[0]) % 3 == 0, -1.0, 1.0)[:, None]
     a = SmoothReplay(recording.t, recording.p, quat=q).evaluate(np.linspace(0, 19, 300))
@@ -144,8 +144,8 @@ def test_fast_rotation_derivatives_include_the_renormalisation():
     analytic angular velocity and acceleration must still be the derivatives of the renormalised rotation."""
     t = np.arange(0, 4.0, 0.1)
     axis = np.stack([np.cos(0.7 * t), np.sin(0.7 * t), 0.5 + 0 * t], -1)
-    from surg_envs.physiology._so3 import exp_rotvec
-    rot = exp_rotvec(axis * (3.0 * t)[:, None] / np.linalg.norm(axis, axis=1, keepdims=True))
+    from surg_envs.geometry.se3 import exp_so3
+    rot = exp_so3(axis * (3.0 * t)[:, None] / np.linalg.norm(axis, axis=1, keepdims=True))
     sr = SmoothReplay(t, np.zeros((t.size, 3)), rot=rot, end_mode="end")
     tq = np.linspace(0.2, 3.8, 200)
     h = 1e-6

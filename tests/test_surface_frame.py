@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from surg_envs.physiology._so3 import exp_rotvec, rotation_angle
+from surg_envs.geometry.se3 import exp_so3, mat_rotation_angle
 from surg_envs.physiology.surface_frame import (kabsch, lowpass_rotations, orientation_jitter, plane_fit,
                                                 rigid_residual_rms, surface_frames)
 from surg_envs.physiology.synthetic_signals import synthesize_surface_tracks
@@ -56,7 +56,7 @@ def test_regularisation_trades_jitter_for_lag(tracks):
 def test_kabsch_swings_by_tens_of_degrees_under_deformation(tracks):
     rigid = surface_frames(tracks.points, DT, instrument_dir=UP, method="kabsch", time_constant_s=0.0)
     truth = tracks.R @ tracks.R[0].T @ rigid.rotation[0]  # the true rotation, in the fit's gauge
-    assert _deg(rotation_angle(rigid.rotation, truth)).max() > 20.0  # measured 32-43 deg
+    assert _deg(mat_rotation_angle(rigid.rotation, truth)).max() > 20.0  # measured 32-43 deg
 
 
 def test_normal_points_to_the_instrument_and_frame_is_orthonormal(tracks):
@@ -100,7 +100,7 @@ def test_residual_deformation_is_reported(tracks):
 def test_kabsch_and_plane_fit_recover_exact_rigid_data():
     rng = np.random.default_rng(3)
     ref = rng.normal(size=(5, 3)) * 3e-3
-    r = exp_rotvec(np.array([0.3, -0.2, 0.5]))
+    r = exp_so3(np.array([0.3, -0.2, 0.5]))
     p = np.array([0.01, 0.02, 0.1])
     r_hat, p_hat = kabsch(ref, ref @ r.T + p)
     np.testing.assert_allclose(r_hat, r, atol=1e-12)
@@ -111,10 +111,10 @@ def test_kabsch_and_plane_fit_recover_exact_rigid_data():
 
 
 def test_lowpass_rotation_converges_with_its_time_constant():
-    target = exp_rotvec(np.array([0.0, 0.0, 0.2]))
+    target = exp_so3(np.array([0.0, 0.0, 0.2]))
     rot = np.concatenate([np.eye(3)[None], np.repeat(target[None], 200, axis=0)])
     out = lowpass_rotations(rot, 0.01, 0.1)
-    ang = rotation_angle(out, target)
+    ang = mat_rotation_angle(out, target)
     assert ang[10] == pytest.approx(0.2 * np.exp(-1.0), rel=0.02)  # one time constant after the step
     assert ang[-1] < 1e-6
 

@@ -177,6 +177,13 @@ def rotation_angle(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     return 2.0 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0]))
 
 
+def mat_rotation_angle(ra: np.ndarray, rb: np.ndarray) -> np.ndarray:
+    """Angle (rad) of ``ra^T rb`` for rotation matrices (batched), from the trace ``cos a = (tr - 1) / 2``
+    (clipped); prefer :func:`rotation_angle` on quaternions for angles below ~1e-7 rad."""
+    tr = np.einsum("...ji,...ji->...", np.asarray(ra, dtype=float), np.asarray(rb, dtype=float))
+    return np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
+
+
 def pose(r: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Homogeneous matrix of Eq. 1 from a rotation matrix and a position."""
     r, p = np.asarray(r, dtype=float), np.asarray(p, dtype=float)

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from surg_envs.physiology._so3 import mat_to_quat, quat_conj, quat_mul, quat_to_mat
+from surg_envs.geometry.se3 import mat_to_quat, quat_conj, quat_mul, quat_to_mat
 
 END_MODES = ("loop", "hold", "end")
 

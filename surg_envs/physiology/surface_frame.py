@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from surg_envs.physiology._so3 import exp_rotvec, log_rot, rotation_angle
+from surg_envs.geometry.se3 import exp_so3, log_so3, mat_rotation_angle
 
 METHODS = ("plane", "kabsch")
 
@@ -80,7 +80,7 @@ def lowpass_rotations(rot: np.ndarray, dt: float, tau: float) -> np.ndarray:
     out = np.empty_like(rot)
     out[0] = rot[0]
     for k in range(1, rot.shape[0]):
-        out[k] = out[k - 1] @ exp_rotvec(a * log_rot(out[k - 1].T @ rot[k]))
+        out[k] = out[k - 1] @ exp_so3(a * log_so3(out[k - 1].T @ rot[k]))
     return out
 
 
@@ -161,4 +161,4 @@ def surface_frames(points, dt: float, point_index: int | None = None, instrument
 
 def orientation_jitter(rot: np.ndarray) -> np.ndarray:
     """Frame-to-frame rotation angles (rad), ``angle(R[k]^T R[k+1])``."""
-    return rotation_angle(rot[:-1], rot[1:])
+    return mat_rotation_angle(rot[:-1], rot[1:])

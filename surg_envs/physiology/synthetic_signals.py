@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from surg_envs.physiology._so3 import exp_rotvec
+from surg_envs.geometry.se3 import exp_so3
 
 # ---------------------------------------------------------------------------------------------------------------
 # ECG
@@ -148,7 +148,7 @@ def muscle_artefact(rng: np.random.Generator, n: int, fs: float, rms: float, bur
     return rms / np.sqrt(3.0 / 8.0) * env * noise
 
 
-def synthesize_ecg(rng: np.random.Generator, duration_s: float = 60.0, fs: float = 360.0,
+def synthesize_realistic_ecg(rng: np.random.Generator, duration_s: float = 60.0, fs: float = 360.0,
                    heart_rate_bpm: float = 70.0, hrv_std: float = 0.03, pvc_prob: float = 0.0,
                    r_amplitude_mv: float = 1.0, amplitude_std: float = 0.08, wander_mv: float = 0.0,
                    noise_std_mv: float = 0.02, emg_rms_mv: float = 0.0, emg_bursts_per_min: float = 6.0,
@@ -253,7 +253,7 @@ class SurfaceMotion:
         if self.respiration:
             r = r + _fourier(phi_d, *self.resp[:2])
             s = s + _fourier(phi_d, *self.resp[2:])
-        return self.R0 @ exp_rotvec(r), self.p0 + s @ self.R0.T
+        return self.R0 @ exp_so3(r), self.p0 + s @ self.R0.T
 
 
 @dataclass
@@ -291,7 +291,7 @@ def _tilted_rest_rotation(rng: np.random.Generator, tilt_deg: float) -> np.ndarr
     a = rng.uniform(0, 2 * np.pi)
     axis = np.array([np.cos(a), np.sin(a), 0.0])
     twist = rng.uniform(-np.pi, np.pi)
-    return exp_rotvec(axis * np.deg2rad(tilt_deg)) @ exp_rotvec(np.array([0.0, 0.0, twist]))
+    return exp_so3(axis * np.deg2rad(tilt_deg)) @ exp_so3(np.array([0.0, 0.0, twist]))
 
 
 def synthesize_surface_tracks(rng: np.random.Generator, duration_s: float = 30.0, fs: float = 25.0,
