@@ -54,7 +54,11 @@ _TROCAR_METRICS = ("episode_return", "max_lateral_force_N", "rms_lateral_force_N
 _HEART_POLICIES = MappingProxyType({"duindam_sastry": _NONE, "heart_feedback": _NONE, "heart_linear_sum": _NONE,
                                     "heart_perfect": MappingProxyType({"privileged": True})})
 _HEART_METRICS = ("episode_return", "rms_position_error_mm", "max_position_error_mm", "rms_orientation_error_deg",
-                  "episode_length")
+                  "episode_length", "survived_fraction", "collided")
+#: BeatingHeart-v1: the constructor arguments whose v0 values (the class defaults) v1 replaces
+_HEART_V1 = MappingProxyType({"replay": "spline", "target_frame": "plane", "ecg_detector": "pan_tompkins",
+                              "premature_beat_amplitude": 0.6, "motion_phases": "cycles",
+                              "recording_true_phases": "unknown"})
 
 ENVS: tuple[EnvEntry, ...] = (
     EnvEntry(
@@ -72,6 +76,17 @@ ENVS: tuple[EnvEntry, ...] = (
         entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
         description="Hold a tool at a fixed pose relative to a heart surface moving with respiration composed "
                     "with heartbeat in SE(3), with ventilator and ECG phase (Duindam & Sastry).",
+        recorder="surg_envs.metrics.heart:HeartRecorder",
+        key_metrics=_HEART_METRICS,
+        policies=_HEART_POLICIES,
+        reference_policy="duindam_sastry",
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/BeatingHeart-v1",
+        entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
+        description="BeatingHeart on real inputs: C2 replay of recordings, plane target frame from tracked points, "
+                    "Pan-Tompkins ECG beats, cycle-counting motion phases (Duindam & Sastry).",
+        kwargs=_HEART_V1,
         recorder="surg_envs.metrics.heart:HeartRecorder",
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,

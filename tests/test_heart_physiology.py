@@ -156,7 +156,7 @@ def test_malformed_recordings_are_rejected_at_make(data, message):
     "kwargs, message",
     [
         ({"ecg": (np.zeros(100), 500.0)}, "too short"),
-        ({"ecg": (np.zeros(20000), 500.0), "horizon_s": 20.0}, "no detectable R peaks"),
+        ({"ecg": (np.zeros(20000), 500.0), "horizon_s": 20.0}, "implausible amplitude"),
         ({"ecg": (np.zeros(20000), -5.0)}, "sampling rate must be positive"),
         ({"ecg": (np.full(20000, np.nan), 500.0)}, "NaN"),
         ({"heart_period": 0.0}, "heart_period"),

@@ -13,7 +13,10 @@ from surg_envs.envs.obs_layout import ObsLayout, symmetric
 from surg_envs.geometry import se3
 from surg_envs.models.heart import HeartToolPhysics
 from surg_envs.physiology.heart_motion import HeartMotionModel, PeriodicComponent, respiratory_default
-from surg_envs.physiology.heart_signals import LEAD_IN_S, HeartSignals
+from surg_envs.physiology.heart_signals import (ECG_DETECTORS, LEAD_IN_S, MOTION_PHASES, TRUE_PHASES,
+                                                HeartSignals)
+from surg_envs.physiology.recordings import FRAMES, REPLAYS
+from surg_envs.physiology.smooth_replay import END_MODES
 from surg_envs.tasks.heart_pose_cost import error_terms
 from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.validation import check_choice, check_number, check_positive
@@ -127,8 +130,27 @@ class BeatingHeartEnv(MujocoTaskEnv):
     ``delta_after_fig4`` at 14 s), ``runaway_distance`` (0.05 m), ``initial_offset_m`` (0.004),
     ``initial_offset_deg`` (8), ``reward_weights``, ``privileged``, render options.
 
+    Inputs from the real world (the class defaults are v0's; ``SurgEnvs/BeatingHeart-v1`` sets the second value):
+    ``replay`` (``"linear"`` / ``"spline"``: C2 cubic-spline replay of a recording with analytic twist and
+    acceleration, ``surg_envs/physiology/smooth_replay.py``), ``recording_end`` (``"end"``: truncate at the end of
+    the recording; ``"loop"``, ``"hold"``: spline replay only), ``target_frame`` for tracked points (``"kabsch"``
+    / ``"plane"``: position at the centroid or ``target_point``, orientation from the points' least-squares plane,
+    normal towards +z (the instrument side), in-plane axis from world x, rotation low-pass of
+    ``frame_time_constant_s`` (0.2 s); ``surg_envs/physiology/surface_frame.py``; ``info["deformation_rms_mm"]``
+    reports the points' residual non-rigid deformation), ``ecg_detector`` for a supplied ECG (``"threshold"`` /
+    ``"pan_tompkins"``: mechanical beats within RR limits, ``premature_beat_amplitude`` 1.0 / 0.6, and
+    ``arrhythmia=True`` refused; ``surg_envs/physiology/heart_signals.py``), ``motion_phases`` for recordings
+    without phase signals (``"peaks"`` / ``"cycles"``, ``surg_envs/physiology/motion_phases.py``) and
+    ``recording_true_phases`` (``"synthetic"`` / ``"unknown"``: with a recording the ``true_*_phase`` info entries
+    are NaN and ``phase_source["true_phases"]`` is ``"unknown"``). Bad recordings and ECGs (empty, unreadable or
+    wrong-format files, time not in seconds, gaps, too short, no detectable beats, implausible amplitudes,
+    conflicting rates) raise a one-line ``ValueError`` naming the file, in every version. The ECG rate key is
+    ``ecg_fs`` in both files (``fs`` accepted in ECG files).
+
     ## Version history
     * v0: initial release.
+    * v1: spline replay, plane target frame, Pan-Tompkins ECG pipeline with RR limits and weaker premature beats,
+      cycle-counting motion phases, true phases unknown with a recording (same class, other defaults).
     """
     def __init__(
         self,
@@ -160,6 +182,15 @@ class BeatingHeartEnv(MujocoTaskEnv):
         ecg=None,
         ecg_fs: float | None = None,
         heart_recording=None,
+        replay: str = "linear",
+        recording_end: str = "end",
+        target_frame: str = "kabsch",
+        target_point: int | None = None,
+        frame_time_constant_s: float = 0.2,
+        ecg_detector: str = "threshold",
+        premature_beat_amplitude: float = 1.0,
+        motion_phases: str = "peaks",
+        recording_true_phases: str = "synthetic",
         delta: float = 0.02,
         desired_rotation_deg: float = 0.0,
         reference_schedule: str = "constant",
@@ -208,13 +239,23 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
         self.privileged = bool(privileged)
         self._k_rot = np.full(3, K_ROT)
+        recording_options = {
+            "replay": check_choice("replay", replay, REPLAYS),
+            "end_mode": check_choice("recording_end", recording_end, END_MODES),
+            "frame": check_choice("target_frame", target_frame, FRAMES),
+            "point_index": None if target_point is None else int(check_number("target_point", target_point, 0, 1000)),
+            "frame_time_constant_s": check_number("frame_time_constant_s", frame_time_constant_s, 0.0, 5.0)}
         self.signals = HeartSignals(
             self.motion, horizon_s=self.horizon_s, control_dt=self.control_dt,
             respiration_period=self.respiration_period, heart_period=self.heart_period,
             rate_drift_std=self.rate_drift_std, beat_jitter_std=self.beat_jitter_std,
             beat_amplitude_std=self.beat_amplitude_std,
             premature_beat_prob=self.premature_beat_prob if self.arrhythmia else 0.0, ecg_noise_mv=self.ecg_noise_mv,
-            ecg=ecg, ecg_fs=ecg_fs, heart_recording=heart_recording)
+            ecg=ecg, ecg_fs=ecg_fs, heart_recording=heart_recording, recording_options=recording_options,
+            ecg_detector=check_choice("ecg_detector", ecg_detector, ECG_DETECTORS),
+            premature_beat_amplitude=check_number("premature_beat_amplitude", premature_beat_amplitude, 0.1, 1.0),
+            arrhythmia=self.arrhythmia, motion_phases=check_choice("motion_phases", motion_phases, MOTION_PHASES),
+            recording_true_phases=check_choice("recording_true_phases", recording_true_phases, TRUE_PHASES))
         self._bind()
         self.layout = ObsLayout(OBS_BLOCKS + (PRIVILEGED_BLOCKS if self.privileged else ()))
         self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
@@ -349,7 +390,12 @@ class BeatingHeartEnv(MujocoTaskEnv):
         err = h_rel[:3, 3] - self._delta * h_rel[:3, 2]
         cos_angle = (np.trace(self._e.T @ h_rel[:3, :3]) - 1.0) / 2.0
         phi_d, phi_h, obs_d, obs_h = self.signals.phases(t)
-        return {
+        extra = {}
+        rec = self.signals.recording
+        if rec is not None and rec.deformation_rms is not None:
+            k = min(int(np.searchsorted(rec.t - rec.t[0], t)), rec.t.size - 1)
+            extra["deformation_rms_mm"] = float(rec.deformation_rms[k] * 1e3)
+        return {**extra,
             "position_error_mm": float(np.linalg.norm(err) * 1e3),
             "orientation_error_deg": float(math.degrees(math.acos(min(1.0, max(-1.0, cos_angle))))),
             "J": j_tran + j_rot, "J_tran": j_tran, "J_rot": j_rot,

@@ -5,6 +5,24 @@ The source of each signal is chosen once, at construction (and validated then, s
 beat schedules (``timing.py``), or from a recording (``recordings.py``); the cardiac timing from a simulated ECG
 or a supplied one (``ecg.py``); the phases the ventilator and the ECG monitor report, or, for a recording without
 them, phases estimated causally from the motion. ``phase_source`` says which.
+
+Two pipelines for a supplied ECG (``ecg_detector``):
+
+* ``"threshold"`` (v0): the running-range detector of ``ecg.py``; every detection is a full-amplitude beat.
+* ``"pan_tompkins"`` (v1): the Pan-Tompkins detector (``pan_tompkins.py``: band-pass, derivative, squaring,
+  integration, adaptive thresholds, refractory period, search-back, either polarity). Mechanical beats follow
+  the detections within physiological RR limits (``apply_rr_limits``: a detection < 0.25 s after the previous
+  is dropped; an interval > 3 s, a run of missed beats, is filled with beats at the median RR); a premature beat
+  (``classify_premature``: RR < 0.8 x the median of the preceding ones) contracts with
+  ``premature_beat_amplitude`` (default 0.6, as the simulated premature beats) of the normal amplitude. The
+  monitor sees the detections with the detector's causal latency (``detector_latency_s``, ~0.2 s), so its phase
+  holds at the end of each cycle until the detection arrives. ``arrhythmia=True`` is refused with an ECG
+  (the rhythm is the ECG's).
+
+Phases from motion (``motion_phases``): ``"peaks"`` (v0, ``recordings.phases_from_motion``) or ``"cycles"`` (v1,
+``motion_phases.py``: counts cycles right and switches the respiratory phase off without breathing).
+With a recording the true phases are not known: ``recording_true_phases="unknown"`` (v1) reports NaN, and
+``phase_source["true_phases"]`` says so; ``"synthetic"`` (v0) reports the unrelated synthetic schedules.
 """
 
 from __future__ import annotations
@@ -14,10 +32,17 @@ import numpy as np
 from surg_envs.geometry import se3
 from surg_envs.physiology.ecg import DEFAULT_FS, MonitorPhase, detect_r_peaks, synthesize_ecg
 from surg_envs.physiology.heart_motion import HeartMotionModel
-from surg_envs.physiology.recordings import RecordingError, load_ecg, load_heart_recording, phases_from_motion
+from surg_envs.physiology.motion_phases import estimate_motion_phases
+from surg_envs.physiology.pan_tompkins import apply_rr_limits, classify_premature, pan_tompkins
+from surg_envs.physiology.recordings import (RecordingError, check_ecg_amplitude, load_ecg, load_heart_recording,
+                                             phases_from_motion)
 from surg_envs.physiology.timing import CycleSchedule, random_schedule
 
 LEAD_IN_S = 3.0  # ECG before t = 0, so that the monitor has seen beats when the episode starts
+ECG_DETECTORS = ("threshold", "pan_tompkins")
+MOTION_PHASES = ("peaks", "cycles")
+TRUE_PHASES = ("synthetic", "unknown")
+RR_LIMITS_S = (0.25, 3.0)  # physiological RR limits for mechanical beats (240 and 20 bpm)
 FD_STEP = 1e-4  # s, central differences of the true heart motion (privileged twist and acceleration)
 
 
@@ -31,22 +56,31 @@ class HeartSignals:
         premature_beat_prob (0 without arrhythmia): the schedules' statistics.
         ecg_noise_mv: noise of the simulated ECG.
         ecg, ecg_fs: a supplied ECG (``(samples, fs)`` or a file path); heart_recording: a recording.
+        recording_options: keyword arguments of ``load_heart_recording`` (replay, end mode, target frame).
+        ecg_detector, premature_beat_amplitude, arrhythmia, motion_phases, recording_true_phases: see the module
+        docstring.
     """
 
     def __init__(self, motion: HeartMotionModel, *, horizon_s: float, control_dt: float, respiration_period: float,
                  heart_period: float, rate_drift_std: float, beat_jitter_std: float, beat_amplitude_std: float,
                  premature_beat_prob: float, ecg_noise_mv: float, ecg=None, ecg_fs: float | None = None,
-                 heart_recording=None):
+                 heart_recording=None, recording_options: dict | None = None, ecg_detector: str = "threshold",
+                 premature_beat_amplitude: float = 1.0, arrhythmia: bool = False, motion_phases: str = "peaks",
+                 recording_true_phases: str = "synthetic"):
         self.motion = motion
         self.horizon_s, self.control_dt = horizon_s, control_dt
         self.respiration_period, self.heart_period = respiration_period, heart_period
         self.rate_drift_std, self.beat_jitter_std = rate_drift_std, beat_jitter_std
         self.beat_amplitude_std, self.premature_beat_prob = beat_amplitude_std, premature_beat_prob
         self.ecg_noise_mv = ecg_noise_mv
+        self.ecg_detector, self.motion_phases = ecg_detector, motion_phases
+        self.premature_beat_amplitude = premature_beat_amplitude
+        self.recording_true_phases = recording_true_phases
         self.recording = None
         if heart_recording is not None:
             try:
-                self.recording = load_heart_recording(heart_recording)
+                self.recording = load_heart_recording(heart_recording, min_duration_s=2.0 * heart_period,
+                                                      **(recording_options or {}))
             except RecordingError as e:
                 raise ValueError(f"heart_recording: {e}") from None
         self.user_ecg = None
@@ -54,19 +88,61 @@ class HeartSignals:
         if ecg_source is None and self.recording is not None and self.recording.ecg is not None:
             ecg_source = (self.recording.ecg, self.recording.ecg_fs)
         if ecg_source is not None:
+            where = f"ECG file {ecg_source}" if isinstance(ecg_source, (str, bytes)) or hasattr(
+                ecg_source, "__fspath__") else "ECG"
+            if arrhythmia and ecg_detector == "pan_tompkins":
+                raise ValueError("arrhythmia=True cannot apply to a supplied ECG: its rhythm, premature beats "
+                                 "included, comes from the ECG")
             try:
                 samples, fs = load_ecg(ecg_source, ecg_fs)
             except RecordingError as e:
                 raise ValueError(f"ecg: {e}") from None
             need = LEAD_IN_S + self.horizon_s + 1.0
             if samples.size / fs < need:
-                raise ValueError(f"ecg: too short ({samples.size / fs:.1f} s); needs {need:.1f} s: {LEAD_IN_S:g} s "
-                                 f"lead-in + horizon_s + 1 s")
-            peaks, det = detect_r_peaks(samples, fs)
-            if peaks.size < 3:
-                raise ValueError(f"ecg: no detectable R peaks ({peaks.size} found; need at least 3)")
-            self.user_ecg = (samples, fs, peaks, det)
+                raise ValueError(f"ecg: {where}: too short ({samples.size / fs:.1f} s); needs {need:.1f} s: "
+                                 f"{LEAD_IN_S:g} s lead-in + horizon_s + 1 s")
+            try:
+                check_ecg_amplitude(samples, where)
+            except RecordingError as e:
+                raise ValueError(f"ecg: {e}") from None
+            try:
+                pt = pan_tompkins(samples, fs)
+            except ValueError as e:
+                if ecg_detector == "pan_tompkins":
+                    raise ValueError(f"ecg: {where}: {e}") from None
+                pt = None
+            if ecg_detector == "pan_tompkins":
+                self.user_ecg = self._pan_tompkins_beats(samples, fs, pt)
+            else:
+                if pt is not None and np.mean(pt.polarity) < 0:
+                    raise ValueError(f"ecg: {where}: the lead is inverted (R waves negative); the threshold "
+                                     f"detector needs upright R waves: negate it or use ecg_detector='pan_tompkins'")
+                peaks, det = detect_r_peaks(samples, fs)
+                if peaks.size < 3:
+                    raise ValueError(f"ecg: no detectable R peaks ({peaks.size} found; need at least 3)")
+                times = np.arange(samples.size) / fs - LEAD_IN_S
+                self.user_ecg = (samples, fs, times[peaks], times[det], np.ones(peaks.size))
         self._cache = None
+
+    def _pan_tompkins_beats(self, samples, fs, pt):
+        """Mechanical beats and monitor detections from the Pan-Tompkins R peaks (module docstring)."""
+        r = pt.r_peaks / fs - LEAD_IN_S
+        kept, gap = apply_rr_limits(r, *RR_LIMITS_S)
+        if kept.size < 3:
+            raise ValueError(f"ecg: no detectable beats ({kept.size} within the RR limits; need at least 3)")
+        amp = np.where(classify_premature(kept), self.premature_beat_amplitude, 1.0)
+        rr_med = float(np.median(np.diff(kept)))
+        starts, amps = [kept[0]], [amp[0]]
+        for k in range(1, kept.size):
+            if gap[k]:  # missed beats: fill the interval at the median RR
+                m = max(1, int(round((kept[k] - kept[k - 1]) / rr_med)))
+                for j in range(1, m):
+                    starts.append(kept[k - 1] + j * (kept[k] - kept[k - 1]) / m)
+                    amps.append(1.0)
+            starts.append(kept[k])
+            amps.append(amp[k])
+        self.filled_beats = len(starts) - kept.size
+        return samples, fs, np.array(starts), kept + pt.latency_s, np.array(amps), kept
 
     def reset(self, rng: np.random.Generator) -> None:
         """Draw the breath and beat schedules, synthesise (or take) the ECG and run the monitor over it."""
@@ -74,11 +150,15 @@ class HeartSignals:
         self.breaths = random_schedule(rng, self.respiration_period, -LEAD_IN_S, t_end, self.rate_drift_std * 0.3,
                                        0.0)
         if self.user_ecg is not None:
-            samples, fs, peaks, det = self.user_ecg
+            samples, fs, starts, det, amps = self.user_ecg[:5]
+            seen = self.user_ecg[5] if len(self.user_ecg) > 5 else starts  # the monitor's R peaks
             times = np.arange(samples.size) / fs - LEAD_IN_S
-            self.beats = CycleSchedule(times[peaks])
+            if len(self.user_ecg) > 5:
+                self.beats = CycleSchedule(starts, amps)
+            else:
+                self.beats = CycleSchedule(starts)
             self.ecg_t, self.ecg = times, samples
-            self.monitor = MonitorPhase(times[peaks], times[det], self.heart_period)
+            self.monitor = MonitorPhase(seen, det, self.heart_period)
             cardiac_source = "ecg_supplied"
         else:
             self.beats = random_schedule(rng, self.heart_period, -LEAD_IN_S, t_end, self.rate_drift_std,
@@ -93,9 +173,17 @@ class HeartSignals:
         rec = self.recording
         if rec is not None:
             self.phase_source["motion"] = "recording"
-            times = np.arange(0.0, min(self.horizon_s, rec.duration) + self.control_dt, self.control_dt)
+            end = self.horizon_s if rec.end_mode != "end" else min(self.horizon_s, rec.duration)
+            times = np.arange(0.0, end + self.control_dt, self.control_dt)
             if rec.ventilator_phase is None or self.user_ecg is None:
-                self._motion_phases = (times, *phases_from_motion(rec, times))
+                if self.motion_phases == "cycles":
+                    pos = np.array([rec.pose_at(t)[1] for t in times])
+                    mp = estimate_motion_phases(pos, self.control_dt)
+                    self._motion_phases = (times, mp.phi_d, mp.phi_h, mp.period_d, mp.period_h)
+                else:
+                    self._motion_phases = (times, *phases_from_motion(rec, times))
+            if self.recording_true_phases == "unknown":
+                self.phase_source["true_phases"] = "unknown"
             self.phase_source["ventilator"] = "recording" if rec.ventilator_phase is not None else \
                 "estimated_from_motion"
             if self.user_ecg is None:
@@ -104,10 +192,14 @@ class HeartSignals:
 
     @property
     def end_time(self) -> float | None:
-        """Where the motion ends (a recording's duration), or None for the model."""
-        return None if self.recording is None else self.recording.duration
+        """Where the motion ends (a recording's duration, unless it loops or holds), or None for the model."""
+        if self.recording is None or self.recording.end_mode != "end":
+            return None
+        return self.recording.duration
 
     def true_phases(self, t: float) -> tuple[float, float]:
+        if self.recording is not None and self.recording_true_phases == "unknown":
+            return float("nan"), float("nan")
         return float(self.breaths.phase(t)), float(self.beats.phase(t))
 
     def observed_phases(self, t: float) -> tuple[float, float]:
@@ -139,7 +231,10 @@ class HeartSignals:
         return self.motion.pose(self.breaths.phase(t), self.beats.phase(t), self.beats.amplitude(t))
 
     def twist(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """True twist ``T_h^{0,0}`` and its time derivative, by central differences of the true pose."""
+        """True twist ``T_h^{0,0}`` and its time derivative: analytic for a spline-replayed recording, else by
+        central differences of the true pose."""
+        if self.recording is not None and self.recording.spline is not None:
+            return self.recording.twist_at(t)
         h = FD_STEP
         (qm, pm), (q0, p0), (qp, pp) = self.pose(t - h), self.pose(t), self.pose(t + h)
         qm = qm if qm @ q0 >= 0 else -qm
