@@ -94,6 +94,17 @@ def _across_seeds(runs, env_id) -> dict:
     return aggregate(per_seed)
 
 
+def _collision_rate(agg) -> float:
+    return float(agg.get("collided", {}).get("mean", 0.0))
+
+
+def _failure_note(agg) -> str:
+    c = agg.get("collided")
+    if not c or not c.get("mean"):
+        return ""
+    return f" FAILED: collided in {round(c['mean'] * c['n'])}/{c['n']} episodes"
+
+
 def _fmt(a) -> str:
     if not a or "mean" not in a:
         return "-"
@@ -111,9 +122,11 @@ def markdown(results) -> str:
         keys = key_metrics(env_id)
         lines += [f"### {env_id}", "", "| policy | steps | train wall time (s) | " + " | ".join(keys) + " |",
                   "|" + "---|" * (3 + len(keys))]
-        for name, r in entry["reference"].items():
-            lines.append(f"| {name} (reference) | - | - | " + " | ".join(_fmt(r["aggregate"].get(k)) for k in keys)
-                         + " |")
+        # a collided episode is a failure: rank policies by their collision rate first (their RMS covers only
+        # the steps before the crash)
+        for name, r in sorted(entry["reference"].items(), key=lambda kv: _collision_rate(kv[1]["aggregate"])):
+            lines.append(f"| {name} (reference){_failure_note(r['aggregate'])} | - | - | "
+                         + " | ".join(_fmt(r["aggregate"].get(k)) for k in keys) + " |")
         for algo, a in entry["agents"].items():
             wall = [r["train_wall_time_s"] for r in a["runs"]]
             lines.append(f"| {algo} ({len(a['runs'])} seeds) | {a['timesteps']:,} | {np.mean(wall):.0f} | "

@@ -123,6 +123,10 @@ def format_table(result: Mapping) -> str:
              for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     title = f"{result['env_id']}  policy={result['policy']['name']}  episodes={result['episodes']}  seed={result['seed']}"
+    c = result["aggregate"].get("collided")
+    if c and c.get("mean"):  # a collided episode is a failure, whatever its error over the steps it lasted
+        title += (f"\nFAILED: collided in {round(c['mean'] * c['n'])} of {c['n']} episodes (error metrics cover "
+                  f"only the steps before the collision)")
     return title + "\n" + "\n".join(lines)
 
 

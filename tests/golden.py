@@ -23,6 +23,11 @@ SEEDS = (0, 1, 2)
 POLICIES = {
     "SurgEnvs/TrocarTeleop-v0": ("zero", "random", "hybrid_ls"),
     "SurgEnvs/BeatingHeart-v0": ("zero", "random", "duindam_sastry"),
+    "SurgEnvs/BeatingHeart-v1": ("zero", "random", "duindam_sastry"),
+}
+#: policy parameters a recorded id needs to replay its reference exactly (the parameters' defaults changed later)
+POLICY_KWARGS = {
+    ("SurgEnvs/BeatingHeart-v0", "duindam_sastry"): {"robust": False},
 }
 
 
@@ -39,7 +44,7 @@ def rollout(env_id: str, policy_name: str, seed: int, steps: int = STEPS) -> dic
     env = gym.make(env_id)
     try:
         policy = make_policy(policy_name, env_id, env.observation_space, env.action_space,
-                             env.unwrapped.policy_params())
+                             env.unwrapped.policy_params(), **POLICY_KWARGS.get((env_id, policy_name), {}))
         obs, info = env.reset(seed=seed)
         policy.reset(seed=seed)
         rec: dict[str, list] = {"obs": [obs], "reward": [], "terminated": [], "truncated": []}

@@ -17,6 +17,7 @@ Each sees the observation and the env's ``policy_params()`` only.
 from __future__ import annotations
 
 import math
+from collections import deque
 from types import MappingProxyType
 
 import numpy as np
@@ -147,11 +148,75 @@ class HeartPerfectPolicy(HeartSyncPolicy):
                 obs[L["true_heart_twist"]].astype(float), obs[L["true_heart_twist_dot"]].astype(float))
 
 
+class _PhaseMonitor:
+    """Is an observed phase moving as a phase should? One per phase (robust mode of the estimating policies).
+
+    Each step the increment ``inc = (phi - phi_prev) mod 1`` is compared with the expected ``rate dt``: a phase
+    that has never moved is *absent* (rate 0: a recording without breathing); one that stops for longer than
+    ``hold_s`` is *held* (the monitor waiting for a late beat, the pause after a premature beat); one that moves
+    by more than ``jump`` cycles off the expected increment was *reset* (a detection arriving late, a premature
+    beat). Held and reset are events: the caller stops feeding forward. The rate is a low-pass (time constant
+    ``rate_tau``) of the increments that were neither; ``cycles`` counts the wraps since the last event.
+    """
+
+    def __init__(self, dt: float, hold_s: float, jump: float, rate_tau: float = 0.5):
+        self.dt, self.hold_s, self.jump = dt, hold_s, jump
+        self.a = dt / (rate_tau + dt)
+        self.prev = None
+        self.moved = False
+        self.rate = None
+        self.held = 0.0
+        self.cycles = 0
+
+    def step(self, phi: float) -> bool:
+        """Feed the observed phase; True when this step is an event (held too long, reset, or first motion)."""
+        prev, self.prev = self.prev, phi
+        if prev is None:
+            return False
+        inc = (phi - prev) % 1.0
+        if inc < 1e-9:
+            self.held += self.dt
+            return self.moved and self.rate is not None and self.held - self.dt < self.hold_s <= self.held
+        self.held = 0.0
+        if not self.moved:  # an absent phase starts moving: a new component, everything restarts
+            self.moved = True
+            self.cycles = 0
+            return True
+        signed = inc if inc < 0.5 else inc - 1.0
+        if self.rate is None:
+            if 0 < signed < 0.5:
+                self.rate = signed / self.dt
+            return False
+        if abs(signed - self.rate * self.dt) > self.jump:
+            self.cycles = 0
+            return True
+        self.rate += self.a * (signed / self.dt - self.rate)
+        if phi < prev:
+            self.cycles += 1
+        return False
+
+    @property
+    def current_rate(self) -> float:
+        return 0.0 if not self.moved or self.rate is None else self.rate
+
+
 class _PredictingPolicy(HeartSyncPolicy):
-    """Shared by the estimating policies: warm-up with feedback, periodic refits, predictions for logging."""
+    """Shared by the estimating policies: warm-up with feedback, periodic refits, predictions for logging.
+
+    ``robust`` (True; False reproduces the v0 reference exactly) makes the feed-forward one a surgeon would let
+    run: it starts only when the fit is trustworthy, that is both phases valid (``_PhaseMonitor``), at least
+    ``min_cycles`` heartbeats and ``min_breaths`` breaths (of a moving phase) seen since the last phase event, and the fit's position residual on the
+    last ``holdback_s`` of samples, held back from the estimator, below ``trust_residual_m``; it blends in from
+    feedback over ``blend_s``; it falls back to feedback (within ~0.05 s) when the prediction for the current time
+    and the measurement disagree by more than ``disagree_m`` (low-passed over 0.05 s), and for ``holdoff_s``
+    after a phase is held longer than ``hold_tolerance_s`` or jumps by more than ``jump_tolerance`` cycles: it
+    never extrapolates through a held phase or a phase reset. Samples with an invalid phase are not fitted.
+    """
 
     _estimating = {"n_basis": 20, "basis": "cubic_bspline", "forgetting": 0.1, "window_s": None, "warmup_s": 4.5,
-                   "refit_interval_s": 0.5, "lookahead_s": 0.0}
+                   "refit_interval_s": 0.5, "lookahead_s": 0.0, "robust": True, "min_cycles": 2, "min_breaths": 1,
+                   "holdback_s": 0.5, "trust_residual_m": 6e-4, "disagree_m": 1.5e-3, "blend_s": 1.0,
+                   "holdoff_s": 0.3, "hold_tolerance_s": 0.08, "jump_tolerance": 0.1}
 
     def reset(self, seed=None) -> None:
         super().reset(seed)
@@ -159,12 +224,22 @@ class _PredictingPolicy(HeartSyncPolicy):
         self._last_fit_t = -math.inf
         for h in PREDICTION_HORIZONS_MS:
             self._estimates[f"pred_pos_{h}ms"] = _NAN3
+        p = self.params
+        self._monitors = [_PhaseMonitor(self.dt, p["hold_tolerance_s"], p["jump_tolerance"]) for _ in range(2)]
+        self._held_back = deque()
+        self._bad_until = -math.inf
+        self._trusted = False
+        self._weight = 0.0
+        self._disagree = 0.0
+        self._estimates["feedforward_weight"] = 0.0
 
     def _due(self) -> bool:
         p = self.params
         return self.t >= p["warmup_s"] and self.t - self._last_fit_t >= p["refit_interval_s"] - 1e-9
 
     def heart_state(self, obs, q_h, p_h):
+        if self.params["robust"]:
+            return self._robust_state(obs, q_h, p_h)
         phi_d, phi_h = self._phases(obs)
         self._add_sample(phi_d, phi_h, q_h, p_h)
         if self._due():
@@ -182,6 +257,60 @@ class _PredictingPolicy(HeartSyncPolicy):
             self._estimates[f"pred_pos_{h}ms"] = p[i + 1]
         return q[0], p[0], tw[0], tw_dot[0]
 
+    def _robust_state(self, obs, q_h, p_h):
+        p = self.params
+        phi_d, phi_h = self._phases(obs)
+        events = [m.step(phi) for m, phi in zip(self._monitors, (phi_d, phi_h))]
+        if any(events):
+            self._bad_until = self.t + p["holdoff_s"]
+            self._trusted = False
+        valid = self.t >= self._bad_until and not any(m.held > 0 for m in self._monitors)
+        if valid:
+            self._held_back.append((self.t, phi_d, phi_h, q_h, p_h))
+        while self._held_back and self._held_back[0][0] <= self.t - p["holdback_s"]:
+            self._add_sample(*self._held_back.popleft()[1:])
+        if self._due() and self._has_samples():
+            self._refit()
+            self._last_fit_t = self.t
+            self._trusted = self._trust_check()
+        fb = self._feedback_state(q_h, p_h)
+        if self._fit is None:
+            return fb
+        rd, rh = self._monitors[0].current_rate, self._monitors[1].current_rate
+        s = np.array([p["lookahead_s"]] + [h * 1e-3 for h in PREDICTION_HORIZONS_MS])
+        q, pp, tw, tw_dot = self._predict(phi_d + rd * s, phi_h + rh * s, rd, rh, fb)
+        for i, h in enumerate(PREDICTION_HORIZONS_MS):  # published while the fit is trusted
+            self._estimates[f"pred_pos_{h}ms"] = pp[i + 1] if self._trusted else _NAN3
+        # disagreement between the prediction for now and the measurement (low-passed over 0.05 s)
+        err = float(np.linalg.norm(pp[1] - p_h))
+        self._disagree += self.dt / (0.05 + self.dt) * (err - self._disagree)
+        if self._weight > 0 and self._disagree > p["disagree_m"]:
+            self._trusted = False
+        on = self._trusted and valid and self.t >= p["warmup_s"]
+        step = self.dt / p["blend_s"] if on else -self.dt / 0.05
+        self._weight = float(min(1.0, max(0.0, self._weight + step)))
+        self._estimates["feedforward_weight"] = self._weight
+        w = self._weight
+        if w <= 0.0:
+            return fb
+        q_fb, p_fb, t_fb, a_fb = fb
+        q0 = q[0] if q[0] @ q_fb >= 0 else -q[0]
+        q_b = se3.quat_normalize((1 - w) * q_fb + w * q0)
+        return q_b, (1 - w) * p_fb + w * pp[0], (1 - w) * t_fb + w * tw[0], (1 - w) * a_fb + w * tw_dot[0]
+
+    def _trust_check(self) -> bool:
+        """Enough cycles of each moving phase, and the held-back samples predicted within the threshold."""
+        p = self.params
+        need = (p["min_breaths"], p["min_cycles"])
+        if any(m.moved and m.cycles < k for m, k in zip(self._monitors, need)):
+            return False
+        if len(self._held_back) < 3:
+            return False
+        _, pd, ph, _, pos = zip(*self._held_back)
+        res = np.linalg.norm(self._fit_positions(np.array(pd), np.array(ph)) - np.array(pos), axis=1)
+        self._estimates["holdback_residual_m"] = float(np.sqrt(np.mean(res**2)))
+        return self._estimates["holdback_residual_m"] < p["trust_residual_m"]
+
 
 class DuindamSastryPolicy(_PredictingPolicy):
     """Duindam & Sastry: SE(3) quasi-periodic motion estimation (Eqs. 8-10) + the controller of Eq. 16.
@@ -189,7 +318,9 @@ class DuindamSastryPolicy(_PredictingPolicy):
     Extra parameters: ``n_basis`` (20 per component), ``basis`` (``triangular``, or ``cubic_bspline``),
     ``forgetting`` (0.1 1/s), ``window_s`` (None), ``warmup_s`` (4.5 s: one breath plus margin, feedback before),
     ``refit_interval_s`` (0.5 s), ``n_iter`` (3 warm-started alternating least-squares iterations per refit; the
-    first fit runs 30 from cold), ``lookahead_s`` (0). The estimator is updated with every sample (recursive sums)
+    first fit runs 30 from cold), ``lookahead_s`` (0), and the trust gate (``robust``, ``min_cycles``, ``min_breaths``,
+    ``holdback_s``, ``trust_residual_m``, ``disagree_m``, ``blend_s``, ``holdoff_s``, ``hold_tolerance_s``,
+    ``jump_tolerance``; see ``_PredictingPolicy``; ``robust=False`` is the v0 reference). The estimator is updated with every sample (recursive sums)
     and solved every ``refit_interval_s``. Phase rates are the observed phase slopes. The policy's default basis
     is ``cubic_bspline``, not the estimator's triangular default: triangular windows make the predicted
     acceleration zero between knots, which removes the acceleration feed-forward of Eq. 16.
@@ -216,6 +347,12 @@ class DuindamSastryPolicy(_PredictingPolicy):
 
     def _predict(self, phi_d, phi_h, rd, rh, fb):
         return self._fit.predict(np.mod(phi_d, 1.0), np.mod(phi_h, 1.0), rd, rh)
+
+    def _has_samples(self) -> bool:
+        return self.estimator.count > 0
+
+    def _fit_positions(self, phi_d, phi_h):
+        return self._fit.pose(np.mod(phi_d, 1.0), np.mod(phi_h, 1.0))[1]
 
 
 class LinearSumPolicy(_PredictingPolicy):
@@ -246,6 +383,14 @@ class LinearSumPolicy(_PredictingPolicy):
         val = np.concatenate([vd, vh])
         self._m[np.ix_(idx, idx)] += np.outer(val, val)
         self._r[idx] += val[:, None] * p
+
+    def _has_samples(self) -> bool:
+        return bool(np.any(self._m))
+
+    def _fit_positions(self, phi_d, phi_h):
+        n = self.basis.n
+        return (self.basis.dense(np.mod(phi_d, 1.0)) @ self._fit[:n]
+                + self.basis.dense(np.mod(phi_h, 1.0)) @ self._fit[n:])
 
     def _refit(self):
         n = self.basis.n

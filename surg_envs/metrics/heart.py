@@ -46,11 +46,17 @@ class HeartRecorder(EpisodeRecorder):
     Metrics: ``rms_position_error_mm``, ``max_position_error_mm``, ``rms_orientation_error_deg``,
     ``max_orientation_error_deg``, ``prediction_rms_mm`` (``{"0ms", "20ms", "100ms"}``; estimating policies
     only, over the steps where they had a prediction), ``convergence_time_s`` (list, one per reference change
-    including the start; see :func:`convergence_times`) and ``mean_convergence_time_s``.
+    including the start; see :func:`convergence_times`) and ``mean_convergence_time_s``; ``collided`` (the
+    episode ended by touching the heart or running away: a failure, whatever its RMS over the steps it lasted)
+    and ``survived_fraction`` (time reached over the time available: the horizon, or the end of a recording).
     """
 
     def __init__(self, env, policy):
         super().__init__(env, policy)
+        u = env.unwrapped
+        end = getattr(getattr(u, "signals", None), "end_time", None)
+        horizon = float(getattr(u, "horizon_s", 0.0))
+        self.available_s = min(horizon, end) if end is not None else horizon
         self.t, self.pos, self.rot, self.heart = [], [], [], []
         self.changes = [0.0]
         self.preds = {h: [] for h in HORIZONS_MS}
@@ -79,6 +85,8 @@ class HeartRecorder(EpisodeRecorder):
             max_position_error_mm=float(pos.max()) if pos.size else 0.0,
             rms_orientation_error_deg=float(np.sqrt(np.mean(rot**2))) if rot.size else 0.0,
             max_orientation_error_deg=float(rot.max()) if rot.size else 0.0,
+            collided=self.reason in ("collision", "runaway"),
+            survived_fraction=float(min(1.0, t[-1] / self.available_s)) if t.size and self.available_s > 0 else 0.0,
         )
         conv = convergence_times(t, pos, rot, self.changes, t[-1] if t.size else 0.0)
         m["convergence_time_s"] = conv

@@ -9,4 +9,5 @@ REPRODUCTIONS = {
     "duindam-fig3": "surg_envs.app.reproductions.duindam_fig3",
     "duindam-fig4": "surg_envs.app.reproductions.duindam_fig4",
     "heart-comparison": "surg_envs.app.reproductions.heart_comparison",
+    "heart-recordings": "surg_envs.app.reproductions.heart_recordings",
 }
