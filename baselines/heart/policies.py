@@ -175,6 +175,8 @@ class _PhaseMonitor:
             return False
         inc = (phi - prev) % 1.0
         if inc < 1e-9:
+            if not self.moved:  # absent, not held
+                return False
             self.held += self.dt
             return self.moved and self.rate is not None and self.held - self.dt < self.hold_s <= self.held
         self.held = 0.0
@@ -215,7 +217,7 @@ class _PredictingPolicy(HeartSyncPolicy):
 
     _estimating = {"n_basis": 20, "basis": "cubic_bspline", "forgetting": 0.1, "window_s": None, "warmup_s": 4.5,
                    "refit_interval_s": 0.5, "lookahead_s": 0.0, "robust": True, "min_cycles": 2, "min_breaths": 1,
-                   "holdback_s": 0.5, "trust_residual_m": 6e-4, "disagree_m": 1.5e-3, "blend_s": 1.0,
+                   "holdback_s": 0.5, "trust_residual_m": 1e-3, "disagree_m": 1.5e-3, "blend_s": 1.0,
                    "holdoff_s": 0.3, "hold_tolerance_s": 0.08, "jump_tolerance": 0.1}
 
     def reset(self, seed=None) -> None:

@@ -120,7 +120,7 @@ def _check_span(t: np.ndarray, max_gap_s: float | None, min_duration_s: float) -
     d = np.diff(t)
     if max_gap_s is not None and d.max() > max_gap_s:
         k = int(np.argmax(d))
-        raise RecordingError(f"{name} has a gap of {d[k]:.3g} s after {t[k] - t[0]:.3g} s (longest allowed "
+        raise RecordingError(f"t has a gap of {d[k]:.3g} s after {t[k] - t[0]:.3g} s (longest allowed "
                              f"{max_gap_s:g} s): split the recording or fill the gap")
     if t[-1] - t[0] < min_duration_s:
         raise RecordingError(f"recording lasts {t[-1] - t[0]:.3g} s, shorter than two cardiac cycles "
@@ -134,19 +134,15 @@ def _read_npz(path, what: str) -> dict:
     if os.path.getsize(path) == 0:
         raise RecordingError(f"{what} file {path} is empty (0 bytes)")
     try:
-        with np.load(path, allow_pickle=False) as f:
-            if not isinstance(f, np.lib.npyio.NpzFile):
-                raise RecordingError(f"{what} file {path} is a single .npy array, expected an .npz archive with "
-                                     f"named arrays")
-            return {k: f[k] for k in f.files}
-    except RecordingError:
-        raise
-    except AttributeError:  # np.load returned a plain array (no context manager): a .npy
-        raise RecordingError(f"{what} file {path} is a single .npy array, expected an .npz archive with named "
-                             f"arrays") from None
+        f = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise RecordingError(f"{what} file {path} is not a readable .npz archive ({msg})") from None
+    if not isinstance(f, np.lib.npyio.NpzFile):
+        raise RecordingError(f"{what} file {path} is a single .npy array, expected an .npz archive with named "
+                             f"arrays")
+    with f:
+        return {k: f[k] for k in f.files}
 
 
 def _rate(data: dict, where: str) -> float | None:
