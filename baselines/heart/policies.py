@@ -280,7 +280,11 @@ class _PredictingPolicy(HeartSyncPolicy):
             return fb
         rd, rh = self._monitors[0].current_rate, self._monitors[1].current_rate
         s = np.array([p["lookahead_s"]] + [h * 1e-3 for h in PREDICTION_HORIZONS_MS])
-        q, pp, tw, tw_dot = self._predict(phi_d + rd * s, phi_h + rh * s, rd, rh, fb)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            q, pp, tw, tw_dot = self._predict(phi_d + rd * s, phi_h + rh * s, rd, rh, fb)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(pp)) and np.all(np.isfinite(tw_dot))):
+            self._trusted = False  # a phase the fit never saw (zero quaternion coefficients): no prediction
+            q, pp, tw, tw_dot = (np.broadcast_to(x, (s.size,) + np.shape(x)) for x in fb)
         for i, h in enumerate(PREDICTION_HORIZONS_MS):  # published while the fit is trusted
             self._estimates[f"pred_pos_{h}ms"] = pp[i + 1] if self._trusted else _NAN3
         # disagreement between the prediction for now and the measurement (low-passed over 0.05 s)
@@ -309,9 +313,10 @@ class _PredictingPolicy(HeartSyncPolicy):
         if len(self._held_back) < 3:
             return False
         _, pd, ph, _, pos = zip(*self._held_back)
-        res = np.linalg.norm(self._fit_positions(np.array(pd), np.array(ph)) - np.array(pos), axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            res = np.linalg.norm(self._fit_positions(np.array(pd), np.array(ph)) - np.array(pos), axis=1)
         self._estimates["holdback_residual_m"] = float(np.sqrt(np.mean(res**2)))
-        return self._estimates["holdback_residual_m"] < p["trust_residual_m"]
+        return bool(self._estimates["holdback_residual_m"] < p["trust_residual_m"])  # False for NaN
 
 
 class DuindamSastryPolicy(_PredictingPolicy):

@@ -5,3 +5,4 @@
 small:
   SurgEnvs/TrocarTeleop-v0: {ppo: 400000, sac: 30000, td3: 30000}
   SurgEnvs/BeatingHeart-v0: {ppo: 300000, sac: 25000, td3: 25000}
+  SurgEnvs/BeatingHeart-v1: {ppo: 300000, sac: 25000, td3: 25000}
