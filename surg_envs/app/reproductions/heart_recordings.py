@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from baselines import registry
+from surg_envs.app.reproductions.heart_comparison import _cell
 from surg_envs.evaluation import evaluate
 from surg_envs.physiology.synthetic_signals import synthesize_realistic_ecg, synthesize_surface_tracks
 from surg_envs.results import machine_info, package_versions, write_record
@@ -58,13 +59,6 @@ def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress
             rows.append({"input": cond, "policy": name, "aggregate": res["aggregate"]})
     return {"env_id": ENV_ID, "rows": rows, "episodes": episodes, "seed": seed, "versions": package_versions(),
             "machine": machine_info()}
-
-
-def _cell(agg, key, fmt="{:.3g}"):
-    a = agg.get(key)
-    if not a or "mean" not in a:
-        return "-"
-    return fmt.format(a["mean"]) + (f" ± {a['std']:.2g}" if a.get("n", 1) > 1 else "")
 
 
 def markdown_table(result) -> str:
