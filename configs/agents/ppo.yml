@@ -19,7 +19,7 @@ SurgEnvs/TrocarTeleop-v0: &trocar_teleop
 # v1 trains with the same hyperparameters
 SurgEnvs/TrocarTeleop-v1: *trocar_teleop
 
-SurgEnvs/BeatingHeart-v0:
+SurgEnvs/BeatingHeart-v0: &beating_heart
   n_timesteps: !!float 2e6
   policy: 'MlpPolicy'
   normalize: true
@@ -50,3 +50,6 @@ SurgEnvs/CleaningSuction-v0:
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs: "dict(log_std_init=-1.5, net_arch=[256, 256])"
+
+# v1 changes how recordings and ECGs are read, not the default task: the same hyperparameters
+SurgEnvs/BeatingHeart-v1: *beating_heart

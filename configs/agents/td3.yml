@@ -17,7 +17,7 @@ SurgEnvs/TrocarTeleop-v0: &trocar_teleop
 # v1 trains with the same hyperparameters
 SurgEnvs/TrocarTeleop-v1: *trocar_teleop
 
-SurgEnvs/BeatingHeart-v0:
+SurgEnvs/BeatingHeart-v0: &beating_heart
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
   normalize: true
@@ -46,3 +46,6 @@ SurgEnvs/CleaningSuction-v0:
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[256, 256])"
+
+# v1 changes how recordings and ECGs are read, not the default task: the same hyperparameters
+SurgEnvs/BeatingHeart-v1: *beating_heart

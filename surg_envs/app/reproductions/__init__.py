@@ -10,4 +10,5 @@ REPRODUCTIONS = {
     "duindam-fig4": "surg_envs.app.reproductions.duindam_fig4",
     "heart-comparison": "surg_envs.app.reproductions.heart_comparison",
     "cleaning-suction": "surg_envs.app.reproductions.cleaning_suction",
+    "heart-recordings": "surg_envs.app.reproductions.heart_recordings",
 }
