@@ -100,9 +100,13 @@ def check_writable(path: str | os.PathLike, what: str = "output") -> None:
 
 
 def write_json(path: str | os.PathLike, record: Mapping) -> str:
-    """Write ``record`` (without its non-JSON ``traces``) as indented JSON; parent directories are created."""
+    """Write ``record`` (without its non-JSON ``traces``) as indented JSON; parent directories are created.
+    A record without ``versions``, ``machine`` or ``provenance`` gets them here, so every file carries them."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     data = {k: v for k, v in record.items() if k != "traces"}
+    data.setdefault("versions", package_versions())
+    data.setdefault("machine", machine_info())
+    data.setdefault("provenance", provenance(seeds=data.get("seeds", data.get("seed"))))
     with open(path, "w") as fh:
         json.dump(to_jsonable(data), fh, indent=2, allow_nan=False)
         fh.write("\n")

@@ -73,3 +73,16 @@ def test_console_script_installed():
     assert script.exists(), f"console script not installed next to {sys.executable}"
     r = subprocess.run([str(script), "list"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "TrocarTeleop-v0" in r.stdout
+
+
+def test_every_written_record_carries_provenance(tmp_path):
+    import json
+
+    from surg_envs.results import write_record
+
+    paths = write_record(tmp_path / "out", "r", {"seed": 3, "value": float("nan")}, table="| a |")
+    data = json.loads(open(paths["json"]).read())
+    assert data["value"] is None  # non-finite numbers become null, never NaN in JSON
+    assert data["provenance"]["seeds"] == 3 and "command" in data["provenance"]
+    assert {"python", "mujoco", "gymnasium"} <= set(data["versions"]) and data["machine"]["cpu_count"] >= 1
+    assert open(paths["table"]).read() == "| a |\n"

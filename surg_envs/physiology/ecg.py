@@ -115,6 +115,3 @@ class MonitorPhase:
         rr = self.peak_times[k] - self.peak_times[k - 1] if k >= 1 else self.nominal_period
         return float(min(max((t - self.peak_times[k]) / rr, 0.0), 1.0 - 1e-9))
 
-    def period(self, t: float) -> float:
-        k = int(np.searchsorted(self.detect_times, t, side="right")) - 1
-        return float(self.peak_times[k] - self.peak_times[k - 1]) if k >= 1 else self.nominal_period

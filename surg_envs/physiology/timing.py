@@ -33,10 +33,6 @@ class CycleSchedule:
             return min(max((float(t) - t0) / (t1 - t0), 0.0), 1.0 - 1e-12)
         return np.clip((np.asarray(t) - t0) / (t1 - t0), 0.0, 1.0 - 1e-12)
 
-    def period(self, t) -> np.ndarray:
-        k = self.index(t)
-        return self.starts[k + 1] - self.starts[k]
-
     def amplitude(self, t) -> np.ndarray:
         return self.amplitudes[self.index(t)]
 
