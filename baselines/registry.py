@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from baselines.clamping.policies import (VisualServoDirectPolicy, VisualServoStagedPixelsPolicy,
+                                         VisualServoStagedPolicy)
 from baselines.heart.policies import DuindamSastryPolicy, HeartFeedbackPolicy, HeartPerfectPolicy, LinearSumPolicy
 from baselines.trocar.hybrid_force_motion import HybridAdaptivePolicy, HybridConstantPolicy, HybridLeastSquaresPolicy
 from baselines.simple import RandomPolicy, ZeroPolicy
@@ -19,7 +21,8 @@ POLICIES: dict[str, type[Policy]] = {
     cls.name: cls
     for cls in (ZeroPolicy, RandomPolicy, HybridConstantPolicy, HybridLeastSquaresPolicy, HybridAdaptivePolicy,
                 DuindamSastryPolicy, HeartFeedbackPolicy, LinearSumPolicy, HeartPerfectPolicy,
-                SweepAndSuctionPolicy, SweepNoForcePolicy)
+                SweepAndSuctionPolicy, SweepNoForcePolicy,
+                VisualServoStagedPolicy, VisualServoDirectPolicy, VisualServoStagedPixelsPolicy)
 }
 
 

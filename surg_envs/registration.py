@@ -62,6 +62,12 @@ _SUCTION_METRICS = ("episode_return", "coverage", "residual_liquid", "spill_outs
 _HEART_V1 = MappingProxyType({"replay": "spline", "target_frame": "plane", "ecg_detector": "pan_tompkins",
                               "premature_beat_amplitude": 0.6, "motion_phases": "cycles",
                               "recording_true_phases": "unknown"})
+_CLAMPING_POLICIES = MappingProxyType({
+    "visual_servo_staged": _NONE, "visual_servo_direct": _NONE,
+    "visual_servo_staged_pixels": MappingProxyType({"obs_mode": "pixels", "markers_off_image": True}),
+})
+_CLAMPING_METRICS = ("episode_return", "clamp_success", "feature_error_px", "phi_error_deg", "alpha_error_px",
+                     "time_to_converge_s", "max_lateral_force_N", "max_tissue_force_N", "cost")
 
 ENVS: tuple[EnvEntry, ...] = (
     EnvEntry(
@@ -117,6 +123,16 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/VesselClamping-v0",
+        entry_point="surg_envs.envs.vessel_clamping:VesselClampingEnv",
+        description="Servo laser-spot image features through a compliant trocar to a vessel's clamping point, "
+                    "then close a clip applier on it; features or endoscope pixels (Krupa et al.).",
+        recorder="surg_envs.metrics.clamping:ClampingRecorder",
+        key_metrics=_CLAMPING_METRICS,
+        policies=_CLAMPING_POLICIES,
+        reference_policy="visual_servo_staged",
     ),
 )
 _BY_ID = {e.id: e for e in ENVS}
