@@ -64,7 +64,8 @@ _HEART_V1 = MappingProxyType({"replay": "spline", "target_frame": "plane", "ecg_
                               "recording_true_phases": "unknown"})
 _CLAMPING_POLICIES = MappingProxyType({
     "visual_servo_staged": _NONE, "visual_servo_direct": _NONE,
-    "visual_servo_staged_pixels": MappingProxyType({"obs_mode": "pixels", "markers_off_image": True}),
+    "visual_servo_staged_pixels": MappingProxyType({"obs_mode": "pixels", "markers_off_image": True,
+                                                    "image_size": (320, 240)}),
 })
 _CLAMPING_METRICS = ("episode_return", "clamp_success", "feature_error_px", "phi_error_deg", "alpha_error_px",
                      "time_to_converge_s", "max_lateral_force_N", "max_tissue_force_N", "cost")

@@ -26,6 +26,7 @@ POLICIES = {
     "SurgEnvs/BeatingHeart-v0": ("zero", "random", "duindam_sastry"),
     "SurgEnvs/CleaningSuction-v0": ("zero", "random", "sweep_and_suction"),
     "SurgEnvs/BeatingHeart-v1": ("zero", "random", "duindam_sastry"),
+    "SurgEnvs/VesselClamping-v0": ("zero", "random", "visual_servo_staged"),
 }
 #: policy parameters a recorded id needs to replay its reference exactly (the parameters' defaults changed later)
 POLICY_KWARGS = {
