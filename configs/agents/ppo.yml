@@ -38,6 +38,10 @@ SurgEnvs/BeatingHeart-v0: &beating_heart
 # up to 7500 steps (150 s at 50 Hz)
 SurgEnvs/CleaningSuction-v0:
   n_timesteps: !!float 3e6
+
+# features observation (default obs_mode); pixels: configs/agents/pixels/ppo.yml
+SurgEnvs/VesselClamping-v0:
+  n_timesteps: !!float 2e6
   policy: 'MlpPolicy'
   normalize: true
   n_envs: 4
@@ -53,3 +57,5 @@ SurgEnvs/CleaningSuction-v0:
 
 # v1 changes how recordings and ECGs are read, not the default task: the same hyperparameters
 SurgEnvs/BeatingHeart-v1: *beating_heart
+
+  policy_kwargs: "dict(log_std_init=-1.5, net_arch=[128, 128])"

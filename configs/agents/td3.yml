@@ -33,6 +33,8 @@ SurgEnvs/BeatingHeart-v0: &beating_heart
   policy_kwargs: "dict(net_arch=[128, 128])"
 
 SurgEnvs/CleaningSuction-v0:
+
+SurgEnvs/VesselClamping-v0:
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   normalize: true
@@ -49,3 +51,5 @@ SurgEnvs/CleaningSuction-v0:
 
 # v1 changes how recordings and ECGs are read, not the default task: the same hyperparameters
 SurgEnvs/BeatingHeart-v1: *beating_heart
+
+  policy_kwargs: "dict(net_arch=[128, 128])"

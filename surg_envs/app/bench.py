@@ -109,6 +109,18 @@ def render_fps(env_id: str, width: int, height: int, n: int) -> float | None:
     return fps
 
 
+def pixels_obs_rate(env_id: str, width: int, height: int, n: int) -> float | None:
+    """Env steps per second with image observations (``obs_mode="pixels"``, ``image_size``), for envs that have
+    them (None for the others): every step renders the observation image."""
+    try:
+        env = gym.make(env_id, obs_mode="pixels", image_size=(width, height))
+    except TypeError:
+        return None
+    rate = env_step_rate(env, n)
+    env.close()
+    return rate
+
+
 def policy_act_us(env_id: str, n: int) -> dict[str, dict[str, float]]:
     """Per-call cost of ``act()`` for every registered policy that supports ``env_id``, in steady state: the
     policy first runs ``warmup`` steps in the env (estimators warm up and start refitting), then ``act()`` is
@@ -265,6 +277,10 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
             r["render_fps"] = {f"{w}x{h}": _repeat(lambda w=w, h=h: render_fps(env_id, w, h, 20 if quick else 200),
                                                    repeats) for w, h in ((84, 84), (640, 480))}
             log(f"{env_id}: render {r['render_fps']}")
+        if pixels_obs_rate(env_id, 84, 84, 2) is not None:
+            n_pix = 20 if quick else 500
+            r["pixels_obs_steps_per_s"] = {"84x84": _repeat(lambda: pixels_obs_rate(env_id, 84, 84, n_pix), repeats)}
+            log(f"{env_id}: pixels observations {r['pixels_obs_steps_per_s']}")
         r["policy_act_us"] = policy_act_us(env_id, 60 if quick else 3000)
         log(f"{env_id}: act() {r['policy_act_us']}")
         results["envs"][env_id] = r
@@ -319,6 +335,11 @@ def markdown(results: dict) -> str:
         if "render_fps" in r:
             lines.append(f"| {env_id} | {_m(r['render_fps']['84x84'], fmt='{:,.0f}')} | "
                          f"{_m(r['render_fps']['640x480'], fmt='{:,.0f}')} |")
+    pix = {env_id: r["pixels_obs_steps_per_s"] for env_id, r in results["envs"].items()
+           if "pixels_obs_steps_per_s" in r}
+    if pix:
+        lines += ["", f"| env | obs_mode=pixels 84x84 env steps/s (target >= {t['fps_84']:.0f}) |", "|---|---|"]
+        lines += [f"| {env_id} | {_m(v['84x84'])} |" for env_id, v in pix.items()]
     lines += ["", "| env | policy | act() us (min / median / max) |", "|---|---|---|"]
     for env_id, r in results["envs"].items():
         for name, st in r["policy_act_us"].items():

@@ -6,6 +6,7 @@ table, JSON) and ``markdown_table(result)``.
 
 REPRODUCTIONS = {
     "krupa-fig3": "surg_envs.app.reproductions.krupa_fig3",
+    "krupa-fig7": "surg_envs.app.reproductions.krupa_fig7",
     "duindam-fig3": "surg_envs.app.reproductions.duindam_fig3",
     "duindam-fig4": "surg_envs.app.reproductions.duindam_fig4",
     "heart-comparison": "surg_envs.app.reproductions.heart_comparison",

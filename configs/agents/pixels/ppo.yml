@@ -1,0 +1,17 @@
+# PPO for SurgEnvs/VesselClamping-v0 from pixels (rl-baselines3-zoo format): SB3's MultiInputPolicy, i.e. its
+# NatureCNN on the endoscope image plus an MLP on the non-visual state. Train with
+#   surg-envs train --env SurgEnvs/VesselClamping-v0 --algo ppo --config configs/agents/pixels/ppo.yml \
+#     --env-kwargs '{"obs_mode": "pixels", "image_size": [84, 84]}'
+# normalize is off: VecNormalize would rescale the uint8 image the CNN expects.
+SurgEnvs/VesselClamping-v0:
+  n_timesteps: !!float 2e6
+  policy: 'MultiInputPolicy'
+  normalize: false
+  n_envs: 4
+  n_steps: 512
+  batch_size: 128
+  n_epochs: 4
+  gamma: 0.995
+  learning_rate: !!float 2.5e-4
+  clip_range: 0.2
+  policy_kwargs: "dict(log_std_init=-1.5, net_arch=[128, 128])"
