@@ -21,6 +21,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from baselines.registry import policy_for
+from surg_envs.app.reproductions.krupa_fig3 import cell
 from surg_envs.evaluation import evaluate
 from surg_envs.metrics.clamping import FEATURES
 from surg_envs.results import machine_info, package_versions, write_record
@@ -80,18 +81,11 @@ def run(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bo
 
 def _cell(aggregate: Mapping, metric: str) -> str:
     a = aggregate.get(metric)
-    if a is None:
-        return "-"
-    if "mean" not in a:  # None in every episode: the event never happened
+    if a is not None and "mean" not in a:  # None in every episode: the event never happened
         return "never"
-    if metric == "clamp_success":
+    if metric == "clamp_success" and a is not None:
         return f"{a['mean']:.0%}"
-    text = f"{a['mean']:.3g}"
-    if a["n"] > 1:
-        text += f" ± {a['std']:.2g}"
-    if a.get("n_missing"):
-        text += f" ({a['n_missing']} never)"
-    return text
+    return cell(aggregate, metric)
 
 
 def markdown_table(result: Mapping) -> str:
@@ -120,10 +114,14 @@ def plot(result: Mapping, path: str) -> None:
     fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
     t = tr["t"]
     for i, name in enumerate(FEATURES):
-        scale = 180.0 / np.pi if i == 3 else 1.0
+        s, target = tr["s"][:, i], tr["target"][:, i]
+        if i == 3:  # phi unwrapped, its target moved by the same turns at the end (no jumps at +-180 deg)
+            s = np.unwrap(s)
+            target = target + 2.0 * np.pi * np.round((s[-1] - target[-1]) / (2.0 * np.pi))
+            s, target = np.degrees(s), np.degrees(target)
         ax = axes[i]
-        ax.plot(t, tr["s"][:, i] * scale, "C0", label=name)
-        ax.plot(t, tr["target"][:, i] * scale, "k--", lw=1, label=f"{name}*")
+        ax.plot(t, s, "C0", label=name)
+        ax.plot(t, target, "k--", lw=1, label=f"{name}*")
         ax.set_ylabel(f"{name} ({'deg' if i == 3 else 'px'})")
         for k, stage in enumerate(STAGES):
             if stage.startswith("identify") and stage in st:
