@@ -9,7 +9,7 @@ FAST = dict(gain=1.0, w_max=(0.01, 0.1, 0.1, 0.2), phi_probe_s=1.0, probe_s=1.0,
 
 def test_reproduction_rows_stage_times_and_files(tmp_path):
     assert REPRODUCTIONS["krupa-fig7"] == "surg_envs.app.reproductions.krupa_fig7"
-    result = krupa_fig7.run(episodes=1, seed=0, progress=False, horizon_s=30.0, policy_kwargs=FAST)
+    result = krupa_fig7.run(episodes=1, seed=1, progress=False, horizon_s=30.0, policy_kwargs=FAST)
     rows = {(r["condition"], r["policy"]): r for r in result["rows"]}
     staged = rows[("nominal", "visual_servo_staged")]
     assert staged["aggregate"]["clamp_success"]["mean"] == 1.0

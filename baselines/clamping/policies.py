@@ -67,7 +67,8 @@ class VisualServoPolicy(Policy):
             est = ConstantDepth(q["d0"], self.dt, integrate_command=True)
         else:
             est = LeastSquaresDepth(q["d0"], self.dt, p["shaft_length"])
-        self.compliance = TrocarCompliance(q["k"], est, p["twist_scale"])
+        self.compliance = TrocarCompliance(q["k"], est)
+        self._inv_scale = 1.0 / np.asarray(p["twist_scale"], dtype=float)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -99,10 +100,11 @@ class VisualServoPolicy(Policy):
             if self._converged_for >= self.params["close_delay_s"] - 1e-9:
                 self._closure = 1.0
         action = np.zeros(7, dtype=np.float32)
-        action[:6] = self.compliance.action(state[sl["ft_force"]], state[sl["ft_torque"]], w_star)
+        twist = self.compliance.tip_twist(state[sl["ft_force"]][:2], state[sl["ft_torque"]][:2], w_star)
+        action[:6] = np.clip(twist * self._inv_scale, -1.0, 1.0)
         action[6] = self._closure
         stages = [name for name, _, *_ in self.servo._stages]
-        self._estimates = {**self.compliance.estimates(), "stage": float(stages.index(self.servo.stage))
+        self._estimates = {**self.compliance.estimator.estimates(), "stage": float(stages.index(self.servo.stage))
                            if self.servo.stage in stages else -1.0, "closure": self._closure,
                            **{f"w_star_{i}": float(w) for i, w in enumerate(w_star)}}
         return action

@@ -38,10 +38,6 @@ SurgEnvs/BeatingHeart-v0: &beating_heart
 # up to 7500 steps (150 s at 50 Hz)
 SurgEnvs/CleaningSuction-v0:
   n_timesteps: !!float 3e6
-
-# features observation (default obs_mode); pixels: configs/agents/pixels/ppo.yml
-SurgEnvs/VesselClamping-v0:
-  n_timesteps: !!float 2e6
   policy: 'MlpPolicy'
   normalize: true
   n_envs: 4
@@ -58,4 +54,18 @@ SurgEnvs/VesselClamping-v0:
 # v1 changes how recordings and ECGs are read, not the default task: the same hyperparameters
 SurgEnvs/BeatingHeart-v1: *beating_heart
 
+# VesselClamping: features observation (default obs_mode); pixels: configs/agents/pixels/ppo.yml
+SurgEnvs/VesselClamping-v0:
+  n_timesteps: !!float 2e6
+  policy: 'MlpPolicy'
+  normalize: true
+  n_envs: 4
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.995
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  clip_range: 0.2
   policy_kwargs: "dict(log_std_init=-1.5, net_arch=[128, 128])"

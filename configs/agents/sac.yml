@@ -31,8 +31,6 @@ SurgEnvs/BeatingHeart-v0: &beating_heart
   policy_kwargs: "dict(net_arch=[128, 128])"
 
 SurgEnvs/CleaningSuction-v0:
-
-SurgEnvs/VesselClamping-v0:
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   normalize: true
@@ -49,4 +47,17 @@ SurgEnvs/VesselClamping-v0:
 # v1 changes how recordings and ECGs are read, not the default task: the same hyperparameters
 SurgEnvs/BeatingHeart-v1: *beating_heart
 
+# VesselClamping: features observation (default obs_mode); pixels: configs/agents/pixels/sac.yml
+SurgEnvs/VesselClamping-v0:
+  n_timesteps: !!float 5e5
+  policy: 'MlpPolicy'
+  normalize: true
+  learning_starts: 2000
+  buffer_size: 500000
+  batch_size: 256
+  gamma: 0.995
+  tau: 0.005
+  learning_rate: !!float 3e-4
+  train_freq: 1
+  gradient_steps: 1
   policy_kwargs: "dict(net_arch=[128, 128])"

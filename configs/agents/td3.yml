@@ -33,8 +33,6 @@ SurgEnvs/BeatingHeart-v0: &beating_heart
   policy_kwargs: "dict(net_arch=[128, 128])"
 
 SurgEnvs/CleaningSuction-v0:
-
-SurgEnvs/VesselClamping-v0:
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   normalize: true
@@ -52,4 +50,18 @@ SurgEnvs/VesselClamping-v0:
 # v1 changes how recordings and ECGs are read, not the default task: the same hyperparameters
 SurgEnvs/BeatingHeart-v1: *beating_heart
 
+# VesselClamping: features observation (default obs_mode); pixels: configs/agents/pixels/td3.yml
+SurgEnvs/VesselClamping-v0:
+  n_timesteps: !!float 5e5
+  policy: 'MlpPolicy'
+  normalize: true
+  learning_starts: 2000
+  buffer_size: 500000
+  batch_size: 256
+  gamma: 0.995
+  learning_rate: !!float 1e-3
+  noise_type: 'normal'
+  noise_std: 0.1
+  train_freq: 1
+  gradient_steps: 1
   policy_kwargs: "dict(net_arch=[128, 128])"

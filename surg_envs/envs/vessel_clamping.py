@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.envs.obs_layout import ObsBlock, ObsLayout
-from surg_envs.envs.trocar_arm import ARM_KWARGS, REWARD_WEIGHTS, TrocarArm
+from surg_envs.envs.trocar_arm import REWARD_WEIGHTS, TrocarArm
 from surg_envs.geometry import camera as cam_geom
 from surg_envs.models import clamping as scene
 from surg_envs.models.trocar import SHAFT_LENGTH
@@ -128,9 +128,9 @@ class VesselClampingEnv(MujocoTaskEnv):
     (+ ``camera_fovy_error_deg``, a calibration error: ``policy_params()["camera_K"]`` keeps the nominal K).
 
     ## Arguments
-    The arm's (``depth``, ``depth_range`` (default (0.06, 0.09) m), ``stiffness``, ``stiffness_range``,
-    ``wall_damping``, ``trocar_friction``, ``action_mode``, ``max_linear_velocity``, ``max_angular_velocity``, F/T
-    noise and bias, ``force_limit``, ``hard_force_limit``), ``control_freq`` (100 Hz), ``physics_dt`` (0.002 s),
+    Every ``TrocarArm`` argument (``surg_envs/envs/trocar_arm.py: ARM_KWARGS``, passed through: port placement,
+    depth, stiffness, F/T noise, limits...; here ``depth_range`` defaults to (0.06, 0.09) m so that the jaws start
+    above the organ), ``control_freq`` (100 Hz), ``physics_dt`` (0.002 s),
     ``horizon_s`` (90 s), ``obs_mode``, ``image_size`` ((640, 480) px), ``markers_off_image`` (False),
     ``target``, ``target_click_noise_px`` (1.0), ``clamp_fraction_range`` ((0.35, 0.65)), ``clamp_clearance``
     (0.002 m), ``pixel_noise_std`` (0.2 px), ``spot_dropout_prob`` (0), ``camera_fovy`` (60 deg),
@@ -171,30 +171,14 @@ class VesselClampingEnv(MujocoTaskEnv):
         tol_phi_deg: float = 3.0,
         tissue_force_limit: float = 2.0,
         tissue_force_hard_limit: float = 10.0,
-        depth: float | None = None,
-        depth_range: tuple[float, float] = (0.06, 0.09),
-        stiffness: float | None = None,
-        stiffness_range: tuple[float, float] = (300.0, 800.0),
-        wall_damping: float = 5.0,
-        trocar_friction: float = 0.0,
-        action_mode: str = "tip_twist",
-        max_linear_velocity: float = 0.05,
-        max_angular_velocity: float = 0.35,
-        ft_force_noise_std: float = 0.05,
-        ft_torque_noise_std: float = 0.005,
-        ft_force_bias=0.0,
-        ft_torque_bias=0.0,
-        ft_bias_random_std: float = 0.0,
-        ft_gravity_compensation: bool = True,
-        force_limit: float = 5.0,
-        hard_force_limit: float = 20.0,
         reward_weights: dict[str, float] | None = None,
         privileged: bool = False,
         width: int = 640,
         height: int = 480,
         camera: str = "overview",
+        **arm_kwargs,
     ):
-        arm_kwargs = {k: v for k, v in locals().items() if k in ARM_KWARGS}
+        arm_kwargs.setdefault("depth_range", (0.06, 0.09))
         self.obs_mode = check_choice("obs_mode", obs_mode, OBS_MODES)
         if not isinstance(image_size, (tuple, list)) or len(image_size) != 2:
             raise ValueError(f"image_size must be a (width, height) pair of integers in [16, 4096] px, got "
@@ -459,7 +443,7 @@ class VesselClampingEnv(MujocoTaskEnv):
         state[sl["target"]] = self._target
         self.arm.write_sensor(state, sl, self.np_random)
         state[sl["jaw_opening"]] = self.clamp.jaw_opening()
-        self.arm.write_kinematics(state, sl)
+        self.arm.write_kinematics(state, sl, self.np_random)
         state[sl["image_size"]] = (self.image_width, self.image_height)
         if self.privileged:
             self.arm.write_privileged(state, sl)

@@ -33,6 +33,7 @@ from importlib import resources
 import mujoco
 import numpy as np
 
+from surg_envs.models.trocar import _id
 from surg_envs.sensors.laser_features import MarkerGeometry
 
 XML = "vessel_clamping.xml"
@@ -203,13 +204,6 @@ def build_spec(organ: OrganShape = OrganShape(), vessel: VesselShape = VesselSha
 def build_model(organ: OrganShape = OrganShape(), vessel: VesselShape = VesselShape()) -> mujoco.MjModel:
     """Compile the scene (see the module doc)."""
     return build_spec(organ, vessel).compile()
-
-
-def _id(model, obj, name):
-    i = mujoco.mj_name2id(model, obj, name)
-    if i < 0:
-        raise KeyError(f"model has no {obj.name} named {name!r}")
-    return i
 
 
 class ClampingPhysics:
