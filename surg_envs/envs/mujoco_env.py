@@ -8,11 +8,22 @@ as in Gymnasium's MuJoCo envs:
 
 ``_reset_task(options)`` -> ``_apply_action(a)`` -> physics -> ``_after_physics()`` -> ``_observation()`` ->
 ``_info()`` -> ``_termination_reason(info)`` -> ``_reward_terms(info, terminated)`` -> ``_truncation_reason()``.
+
+Physical validity: after the physics of every step the skeleton checks the state generically
+(:meth:`MujocoTaskEnv._invalid_reason`: non-finite values, runaway velocities, equality constraints such as a
+closed kinematic chain pulled apart, absurd constraint, passive or actuator forces, a non-finite observation or
+reward). A step that fails ends the episode like a MuJoCo instability: ``sim_unstable=True``, the reason in
+``info["unstable_reason"]``.
+
+MuJoCo's log: MuJoCo writes ``MUJOCO_LOG.TXT`` into the current directory on every warning by default. Importing
+this module turns that file off (warnings still go to stderr and are counted in ``mjData.warning``, which is what
+flags an unstable step); set ``SURG_ENVS_MUJOCO_LOG=/path/to/file`` to log to a file of your choice.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from importlib import resources
 
 import gymnasium as gym
@@ -21,9 +32,40 @@ import numpy as np
 
 from surg_envs.envs.obs_layout import ObsLayout
 from surg_envs.tasks.reward_terms import RewardTerms
-from surg_envs.validation import check_action, check_choice, check_number
+from surg_envs.validation import check_action, check_choice, check_int, check_number
 
 RENDER_MODES = ("rgb_array", "depth_array")
+#: limits of the generic physical-validity check (SI units; far beyond anything a valid episode reaches: the
+#: trocar's closure residual stays below 6 mm and its forces below 40 N up to the hard force limit)
+MAX_EQUALITY_VIOLATION = 0.05  # m or rad: an equality constraint (e.g. the trocar weld) pulled this far apart
+MAX_FORCE = 1e5  # N (N m): constraint, passive or actuator force
+MAX_SPEED = 1e3  # m/s or rad/s of any degree of freedom
+MUJOCO_LOG_ENV = "SURG_ENVS_MUJOCO_LOG"
+_MUJOCO_DEFAULT_LOG = "MUJOCO_LOG.TXT"
+
+
+def configure_mujoco_log() -> str | None:
+    """Keep MuJoCo's warning log out of the current directory (and so out of the user's checkout).
+
+    MuJoCo (``mujoco.MjLogConfig``, MuJoCo >= 3.4) logs warnings to the console and to the file
+    ``MUJOCO_LOG.TXT`` relative to the current directory. This turns the file off, unless the environment
+    variable ``SURG_ENVS_MUJOCO_LOG`` names a file to log to instead. A configuration the user set themselves
+    (another file name than MuJoCo's default) is left alone. Returns the log file in use, or None.
+    """
+    config_cls = getattr(mujoco, "MjLogConfig", None)
+    if config_cls is None:  # older MuJoCo: the file cannot be redirected from Python
+        return None
+    cfg = config_cls.get()
+    wanted = os.environ.get(MUJOCO_LOG_ENV)
+    if wanted:
+        cfg.logto_file, cfg.logfile = True, os.path.abspath(wanted)
+    elif cfg.logfile in ("", _MUJOCO_DEFAULT_LOG):
+        cfg.logto_file = False
+    cfg.set()
+    return cfg.logfile if cfg.logto_file else None
+
+
+configure_mujoco_log()
 
 
 def load_model(xml_name: str) -> mujoco.MjModel:
@@ -57,9 +99,16 @@ class MujocoTaskEnv(gym.Env):
     Subclasses call ``super().__init__(xml_name, ...)``, set ``self.layout`` (an :class:`ObsLayout`),
     ``self.rewards`` (:class:`RewardTerms`), ``self.horizon_s`` and the spaces, and implement the hooks.
     Every ``info`` carries ``reward_terms``, ``reward_weights``, ``termination_reason``, ``sim_unstable``,
-    ``n_clipped_actions`` and ``is_success`` (True only on the last step of a successful episode), with the same
-    keys at reset, at every step and on an unstable step. A step whose physics goes unstable ends the episode (truncated) with the last valid
-    observation, reward 0 and ``termination_reason = "sim_unstable"``.
+    ``unstable_reason`` (``""`` unless the step went unstable), ``n_clipped_actions`` and ``is_success`` (True only on the last step of a successful episode), with the same
+    keys at reset, at every step and on an unstable step. A step whose physics goes unstable or leaves its
+    physical validity (:meth:`_invalid_reason`) ends the episode (truncated) with the last valid observation,
+    ``termination_reason = "sim_unstable"`` and the reward of a terminating step from the last valid state
+    (:meth:`_unstable_step`), so that a blown-up episode never scores better than a crash.
+
+    Lifecycle: ``step()`` before the first ``reset()`` or after a step that terminated or truncated the episode
+    raises a one-line ``RuntimeError`` (Gymnasium's vector envs and SB3 reset a finished sub-env before stepping
+    it again). The horizon is counted in control steps (``ceil(horizon_s / control_dt)``), not by comparing the
+    accumulated simulation time, so long horizons end on the right step.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 100}
@@ -73,14 +122,17 @@ class MujocoTaskEnv(gym.Env):
         if render_mode is not None:
             check_choice("render_mode", render_mode, RENDER_MODES)
         self.render_mode = render_mode
+        physics_dt = check_number("physics_dt", physics_dt, 1e-5, 0.002)
         self.n_substeps = substeps_for(control_freq, physics_dt)
         self.control_dt = self.n_substeps * physics_dt
-        self.width = int(check_number("width", width, 16, 4096))
-        self.height = int(check_number("height", height, 16, 4096))
+        self.width = check_int("width", width, 16, 4096)
+        self.height = check_int("height", height, 16, 4096)
         self.model = load_model(xml_name)
         self.model.opt.timestep = physics_dt
         self.model.vis.global_.offwidth = max(self.width, int(self.model.vis.global_.offwidth))
         self.model.vis.global_.offheight = max(self.height, int(self.model.vis.global_.offheight))
+        if camera is not None and not isinstance(camera, str):
+            raise ValueError(f"camera must be a camera name (str), got {camera!r}")
         if camera is not None and mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(self.model.ncam)]
             raise ValueError(f"camera must be one of {names}, got {camera!r}")
@@ -92,6 +144,8 @@ class MujocoTaskEnv(gym.Env):
         self._n_clipped = 0
         self._last_obs = None
         self._last_info: dict = {}
+        self._needs_reset = "step() called before reset()"
+        self._steps = 0
 
     # ------------------------------------------------------------ the contract
     def policy_params(self) -> dict:
@@ -106,20 +160,35 @@ class MujocoTaskEnv(gym.Env):
 
     # -------------------------------------------------------------- skeleton
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset options must be a dict or None, got {options!r}")
         super().reset(seed=seed)
         self._n_clipped = 0
+        self._steps = 0
+        self._horizon_steps = max(1, math.ceil(self.horizon_s / self.control_dt - 1e-6))
         self._reset_task(dict(options or {}))
         obs = self._observation()
         info = self._info()
         info.update(reward_terms=self.rewards.zero_terms(), reward_weights=dict(self.rewards.weights),
-                    termination_reason="", n_clipped_actions=self._n_clipped, is_success=False)
+                    termination_reason="", unstable_reason="", n_clipped_actions=self._n_clipped, is_success=False)
+        if not math.isfinite(float(obs.sum())):
+            raise RuntimeError(f"{type(self).__name__}.reset() produced a non-finite observation; please report "
+                               f"this with the env kwargs and seed")
         self._last_obs, self._last_info = obs, info
+        self._needs_reset = ""
         return obs, info
 
     def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError(f"{self._needs_reset}: call reset() before step()")
         self._apply_action(self._clip_action(action))
+        t_before = float(self.data.time)
         if not self._step_physics():
-            return self._unstable_step()
+            return self._unstable_step("MuJoCo warning: " + self._warning_text(), t_before)
+        self._steps += 1
+        invalid = self._invalid_reason()
+        if invalid:
+            return self._unstable_step(invalid, t_before)
         self._after_physics()
         obs = self._observation()
         info = self._info()
@@ -127,14 +196,18 @@ class MujocoTaskEnv(gym.Env):
         terminated = bool(reason)
         terms = self._reward_terms(info, terminated)
         reward = self.rewards.combine(terms)
+        if not (math.isfinite(float(obs.sum())) and math.isfinite(reward)):
+            return self._unstable_step("non-finite observation or reward", t_before)
         truncated = False
         if not terminated:
             reason = self._truncation_reason()
             truncated = bool(reason)
         info.update(reward_terms=terms, reward_weights=dict(self.rewards.weights), termination_reason=reason,
-                    n_clipped_actions=self._n_clipped,
+                    unstable_reason="", n_clipped_actions=self._n_clipped,
                     is_success=bool(truncated and self._episode_succeeded(info, reason)))
         self._last_obs, self._last_info = obs, info
+        if terminated or truncated:
+            self._needs_reset = f"step() called after the episode ended ({reason})"
         return obs, reward, terminated, truncated, info
 
     def _episode_succeeded(self, info: dict, reason: str) -> bool:
@@ -143,16 +216,68 @@ class MujocoTaskEnv(gym.Env):
         return False
 
     def _truncation_reason(self) -> str:
-        """``"horizon"`` once ``horizon_s`` of simulated time have passed; subclasses may add reasons."""
-        return "horizon" if self.data.time >= self.horizon_s - 1e-9 else ""
+        """``"horizon"`` once ``ceil(horizon_s / control_dt)`` control steps have passed (a step count, so that
+        rounding of the accumulated time never adds a step); subclasses may add reasons."""
+        return "horizon" if self._steps >= self._horizon_steps else ""
 
-    def _unstable_step(self):
-        """The physics blew up: end the episode with the last valid observation, reward 0 and a flag."""
+    def _unstable_step(self, why: str = "", t_before: float | None = None):
+        """The physics blew up or left its validity: end the episode (truncated) with the last valid observation
+        and a flag (``sim_unstable``, ``termination_reason = "sim_unstable"``, ``unstable_reason = why``).
+
+        The reward is that of a terminating step from the last valid state (``_reward_terms(last_info,
+        terminated=True)``, with the clock at the end of this step even if MuJoCo reset the state), so an env
+        that charges early termination charges a blow-up too: a blown-up episode never scores well."""
         info = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._last_info.items()}
-        info.update(sim_unstable=True, termination_reason="sim_unstable", reward_terms=self.rewards.zero_terms(),
-                    reward_weights=dict(self.rewards.weights), n_clipped_actions=self._n_clipped, is_success=False,
-                    **self._unstable_info())
-        return self._last_obs.copy(), 0.0, False, True, info
+        if t_before is not None:
+            self.data.time = t_before + self.control_dt
+        try:
+            terms = self._reward_terms(info, True)
+            reward = self.rewards.combine(terms)
+        except (ArithmeticError, ValueError, KeyError):
+            terms, reward = self.rewards.zero_terms(), 0.0
+        if not math.isfinite(reward):
+            terms, reward = self.rewards.zero_terms(), 0.0
+        info.update(sim_unstable=True, termination_reason="sim_unstable", unstable_reason=why or "unstable",
+                    reward_terms=terms, reward_weights=dict(self.rewards.weights), n_clipped_actions=self._n_clipped,
+                    is_success=False, **self._unstable_info())
+        self._needs_reset = f"step() called after the episode ended (sim_unstable: {why or 'unstable'})"
+        return self._last_obs.copy(), reward, False, True, info
+
+    def _invalid_reason(self) -> str:
+        """``""`` if the new physics state is physically valid, else why not (one line). Generic: non-finite
+        state, activation or sensor values; a degree of freedom faster than ``MAX_SPEED``; an equality constraint
+        (a closed chain such as the trocar weld) violated by more than ``MAX_EQUALITY_VIOLATION``; a constraint,
+        passive or actuator force above ``MAX_FORCE``. Subclasses may add task-specific checks (call super)."""
+        d = self.data
+        for name in ("qpos", "qvel", "act", "sensordata"):
+            arr = getattr(d, name)
+            if arr.size and not math.isfinite(float(arr.sum())):
+                return f"non-finite {name}"
+        if self.model.nv:
+            v = float(np.abs(d.qvel).max())
+            if v > MAX_SPEED:
+                return f"runaway state: |qvel| = {v:.3g} > {MAX_SPEED:g} (m/s or rad/s)"
+        if d.nefc:
+            eq = d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+            if eq.any():
+                e = float(np.abs(d.efc_pos[eq]).max())
+                if e > MAX_EQUALITY_VIOLATION:
+                    return f"equality constraint pulled apart by {e:.3g} > {MAX_EQUALITY_VIOLATION:g} (m or rad)"
+            f = float(np.abs(d.efc_force).max())
+            if f > MAX_FORCE:
+                return f"absurd constraint force {f:.3g} > {MAX_FORCE:g} N"
+        for name in ("qfrc_passive", "actuator_force"):
+            arr = getattr(d, name)
+            if arr.size:
+                f = float(np.abs(arr).max())
+                if f > MAX_FORCE:
+                    return f"absurd {name} {f:.3g} > {MAX_FORCE:g} N"
+        return ""
+
+    def _warning_text(self) -> str:
+        names = [name[7:] for name, w in mujoco.mjtWarning.__members__.items() if name != "mjNWARNING"
+                 and self.data.warning[int(w)].number > 0]
+        return ", ".join(names) or "non-finite activation"
 
     # hooks ----------------------------------------------------------------
     def _reset_task(self, options: dict) -> None:
