@@ -19,7 +19,7 @@ from surg_envs.physiology.recordings import FRAMES, REPLAYS
 from surg_envs.physiology.smooth_replay import END_MODES
 from surg_envs.tasks.heart_pose_cost import error_terms
 from surg_envs.tasks.reward_terms import RewardTerms
-from surg_envs.validation import check_choice, check_number, check_positive
+from surg_envs.validation import check_bool, check_choice, check_number
 
 DEG = math.pi / 180.0
 ACTION_MODES = ("acceleration", "twist")
@@ -212,17 +212,20 @@ class BeatingHeartEnv(MujocoTaskEnv):
         super().__init__("beating_heart.xml", control_freq, physics_dt, render_mode, width, height, camera)
         self.horizon_s = check_number("horizon_s", horizon_s, self.control_dt, 1e5)
         self.action_mode = check_choice("action_mode", action_mode, ACTION_MODES)
-        self._acc_scale = np.array([check_positive("max_angular_acceleration", max_angular_acceleration)] * 3
-                                   + [check_positive("max_linear_acceleration", max_linear_acceleration)] * 3)
-        self._vel_scale = np.array([check_positive("max_angular_velocity", max_angular_velocity)] * 3
-                                   + [check_positive("max_linear_velocity", max_linear_velocity)] * 3)
-        self.twist_gain = check_number("twist_gain", twist_gain, 0.1, 0.5 / self.control_dt)
+        self._acc_scale = np.array([check_number("max_angular_acceleration", max_angular_acceleration, 0, 1e4, lo_open=True)] * 3
+                                   + [check_number("max_linear_acceleration", max_linear_acceleration, 0, 1e3, lo_open=True)] * 3)
+        self._vel_scale = np.array([check_number("max_angular_velocity", max_angular_velocity, 0, 100, lo_open=True)] * 3
+                                   + [check_number("max_linear_velocity", max_linear_velocity, 0, 10, lo_open=True)] * 3)
+        self.twist_gain = check_number(  # its bound depends on control_freq only where it is used
+            "twist_gain" if self.action_mode != "twist" else f"twist_gain (at most 0.5 * control_freq with "
+            f"action_mode='twist', control_freq={1 / self.control_dt:g} Hz)", twist_gain, 0.1,
+            0.5 / self.control_dt if self.action_mode == "twist" else 1e4)
         self.respiration_period = check_number("respiration_period", respiration_period, 1.0, 20.0)
         self.heart_period = check_number("heart_period", heart_period, 0.3, 3.0)
         self.rate_drift_std = check_number("rate_drift_std", rate_drift_std, 0.0, 0.3)
         self.beat_jitter_std = check_number("beat_jitter_std", beat_jitter_std, 0.0, 0.3)
         self.beat_amplitude_std = check_number("beat_amplitude_std", beat_amplitude_std, 0.0, 0.5)
-        self.arrhythmia = bool(arrhythmia)
+        self.arrhythmia = check_bool("arrhythmia", arrhythmia)
         self.premature_beat_prob = check_number("premature_beat_prob", premature_beat_prob, 0.0, 0.5)
         resp = respiratory_default()
         rot_scale = check_number("respiration_rotation_scale", respiration_rotation_scale, 0, 10)
@@ -238,11 +241,11 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self.rotation0 = check_number("desired_rotation_deg", desired_rotation_deg, -180.0, 180.0) * DEG
         self.reference_schedule = check_choice("reference_schedule", reference_schedule, REFERENCE_SCHEDULES)
         self.delta_after_fig4 = check_number("delta_after_fig4", delta_after_fig4, 0.0, 0.1)
-        self.runaway_distance = check_positive("runaway_distance", runaway_distance)
+        self.runaway_distance = check_number("runaway_distance", runaway_distance, 0, 1.0, lo_open=True)
         self.initial_offset_m = check_number("initial_offset_m", initial_offset_m, 0.0, 0.02)
         self.initial_offset = check_number("initial_offset_deg", initial_offset_deg, 0.0, 45.0) * DEG
         self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
-        self.privileged = bool(privileged)
+        self.privileged = check_bool("privileged", privileged)
         self._k_rot = np.full(3, K_ROT)
         recording_options = {
             "replay": check_choice("replay", replay, REPLAYS),

@@ -21,7 +21,7 @@ from surg_envs.envs.obs_layout import ObsBlock, symmetric
 from surg_envs.geometry import se3
 from surg_envs.models.trocar import HOME_TIP_ROTATION, SHAFT_LENGTH, TrocarPhysics
 from surg_envs.sensors.ft_sensor import FTSensorModel
-from surg_envs.validation import check_choice, check_number, check_positive, check_range_pair, check_vector
+from surg_envs.validation import check_bool, check_choice, check_number, check_range_pair, check_vector
 
 ACTION_MODES = ("tip_twist", "joint_velocity")
 PORT_PLACEMENTS = ("random", "legacy")
@@ -114,8 +114,8 @@ class TrocarArm:
         self.max_angular_velocity = check_number("max_angular_velocity", max_angular_velocity, 1e-3, 3.0)
         self.ft_sensor = FTSensorModel(ft_force_noise_std, ft_torque_noise_std, ft_force_bias, ft_torque_bias,
                                        ft_bias_random_std)
-        self.ft_gravity_compensation = bool(ft_gravity_compensation)
-        self.force_limit = check_positive("force_limit", force_limit)
+        self.ft_gravity_compensation = check_bool("ft_gravity_compensation", ft_gravity_compensation)
+        self.force_limit = check_number("force_limit", force_limit, 0.01, 1e4)  # N; far below the F/T noise
         self.hard_force_limit = check_number("hard_force_limit", hard_force_limit, self.force_limit, 1e4)
         self.twist_scale = np.array([self.max_linear_velocity] * 3 + [self.max_angular_velocity] * 3)
         self.port_placement = check_choice("port_placement", port_placement, PORT_PLACEMENTS)
@@ -126,10 +126,10 @@ class TrocarArm:
         self.max_shaft_tilt = check_number("max_shaft_tilt_deg", max_shaft_tilt_deg, 0.0, 30.0) * math.pi / 180
         self.fixed_tilt = None if shaft_tilt_deg is None else \
             check_number("shaft_tilt_deg", shaft_tilt_deg, 0.0, 30.0) * math.pi / 180
-        self.rigid_closure = bool(rigid_closure)
+        self.rigid_closure = check_bool("rigid_closure", rigid_closure)
         self.closure_limit = None if closure_limit_m is None else \
             check_number("closure_limit_m", closure_limit_m, 1e-5, 0.05)
-        self.payload_compensation = bool(payload_compensation)
+        self.payload_compensation = check_bool("payload_compensation", payload_compensation)
         self.joint_position_noise_std = check_number("joint_position_noise_std", joint_position_noise_std, 0.0, 0.01)
         self.joint_velocity_noise_std = check_number("joint_velocity_noise_std", joint_velocity_noise_std, 0.0, 1.0)
         self._quat = np.zeros(4)

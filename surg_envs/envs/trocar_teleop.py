@@ -21,7 +21,7 @@ from surg_envs.envs.trocar_arm import (
 )
 from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.tasks.surgeon_commands import PROFILES, SurgeonCommand
-from surg_envs.validation import check_choice, check_number, check_positive, check_vector
+from surg_envs.validation import check_bool, check_choice, check_number, check_vector
 
 DEG = math.pi / 180.0
 DEFAULT_REWARD_WEIGHTS = {"alive": 1.0, "lateral_force": REWARD_WEIGHTS["lateral_force"], "tracking": -0.5,
@@ -187,10 +187,10 @@ class TrocarTeleopEnv(MujocoTaskEnv):
                 "command_amplitude must be within [0, (max_linear_velocity, max_angular_velocity x3)] = "
                 f"[0, {limits.tolist()}], got {amp.tolist()}"
             )
-        self.command_period_s = check_positive("command_period_s", command_period_s)
+        self.command_period_s = check_number("command_period_s", command_period_s, 0.05, 1e5)
         self.command = SurgeonCommand(command_profile, amp, self.command_period_s)
         self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
-        self.privileged = bool(privileged)
+        self.privileged = check_bool("privileged", privileged)
         self._inv_tracking_scale = 1.0 / TRACKING_SCALE
         arm = self.arm
         blocks = [*arm.sensor_blocks(),
