@@ -81,16 +81,16 @@ class HeartRecorder(EpisodeRecorder):
         pos, rot = np.asarray(self.pos), np.asarray(self.rot)
         t = np.asarray(self.t)
         m.update(
-            rms_position_error_mm=float(np.sqrt(np.mean(pos**2))) if pos.size else 0.0,
-            max_position_error_mm=float(pos.max()) if pos.size else 0.0,
-            rms_orientation_error_deg=float(np.sqrt(np.mean(rot**2))) if rot.size else 0.0,
-            max_orientation_error_deg=float(rot.max()) if rot.size else 0.0,
+            rms_position_error_mm=self.unless_unstable(float(np.sqrt(np.mean(pos**2))) if pos.size else 0.0),
+            max_position_error_mm=self.unless_unstable(float(pos.max()) if pos.size else 0.0),
+            rms_orientation_error_deg=self.unless_unstable(float(np.sqrt(np.mean(rot**2))) if rot.size else 0.0),
+            max_orientation_error_deg=self.unless_unstable(float(rot.max()) if rot.size else 0.0),
             collided=self.reason in ("collision", "runaway"),
             survived_fraction=float(min(1.0, t[-1] / self.available_s)) if t.size and self.available_s > 0 else 0.0,
         )
         conv = convergence_times(t, pos, rot, self.changes, t[-1] if t.size else 0.0)
         m["convergence_time_s"] = conv
-        vals = [c for c in conv if c is not None]
+        vals = [c for c in conv if c is not None] if not self.unstable else []
         m["mean_convergence_time_s"] = float(np.mean(vals)) if vals else None
         pred = self._prediction_rms()
         if pred is not None:

@@ -58,11 +58,11 @@ class TrocarRecorder(EpisodeRecorder):
         mag = np.hypot(f[:, 0], f[:, 1])
         err = np.asarray(self.achieved).reshape(-1, 4) - np.asarray(self.cmd).reshape(-1, 4)
         m.update(
-            max_lateral_force_N=float(mag.max()) if mag.size else 0.0,
-            rms_lateral_force_N=float(np.sqrt(np.mean(mag**2))) if mag.size else 0.0,
-            command_tracking_rms={n: float(np.sqrt(np.mean(err[:, i] ** 2))) if err.size else 0.0
-                                  for i, n in enumerate(COMMAND_NAMES)},
-            success=bool(self.success and mag.size and mag.max() <= self.force_limit),
+            max_lateral_force_N=self.unless_unstable(float(mag.max()) if mag.size else 0.0),
+            rms_lateral_force_N=self.unless_unstable(float(np.sqrt(np.mean(mag**2))) if mag.size else 0.0),
+            command_tracking_rms={n: self.unless_unstable(float(np.sqrt(np.mean(err[:, i] ** 2))) if err.size
+                                                          else 0.0) for i, n in enumerate(COMMAND_NAMES)},
+            success=bool(self.success and mag.size and mag.max() <= self.force_limit and not self.unstable),
         )
         d_hat = np.asarray(self.d_hat, dtype=float)
         if d_hat.size and np.all(np.isfinite(d_hat)):
