@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.train import RunError, read_run
+from agents.run_files import RunError, read_run
 from agents.zoo_config import algo_class
 from surg_envs.policy import Policy
 

@@ -1,20 +1,23 @@
 """``surg-envs train``: Stable-Baselines3 training from the zoo-format configs, with checkpoints and resume.
 
-A run directory holds::
+The run directory's layout and which files are ours: ``agents/run_files.py``; checkpoints (atomic, retention,
+replay buffer only with the newest, fallback to the newest intact one): ``agents/checkpoints.py``.
 
-    run.json            env id, algorithm, seed, target and completed steps, versions, status
-    config.yml          the exact hyperparameters and env kwargs used
-    final_model.zip     the trained model             vecnormalize.pkl   its observation/reward statistics
-    checkpoints/        rl_model_<steps>_steps.zip (+ _vecnormalize_, _replay_buffer_ for off-policy)
-    monitor/            per-worker episode logs (Monitor CSV), the learning curve
-    tb/                 TensorBoard logs
+Nothing the user made is deleted or rolled back:
+
+* ``overwrite=True`` removes only what a previous run wrote (the manifest, :func:`agents.run_files.owned_paths`).
+* Resuming a finished run is a no-op with a message, unless ``timesteps`` asks for more: then it continues from
+  ``final_model.zip``. An unfinished run continues from its newest intact checkpoint (with its normalisation
+  statistics), saying which one and why newer ones were skipped.
+* ``--resume`` refuses arguments that conflict with the run (seed, n_envs, env kwargs, config): one line.
+* Monitor logs of each segment go to their own ``monitor/segment_<k>/``, so nothing is overwritten; ``run.json``
+  (steps, wall time) is rewritten atomically at every checkpoint, so the wall time of a killed segment is kept.
 """
 
 from __future__ import annotations
 
 import json
 import re
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -22,12 +25,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from agents import checkpoints as ckpt
 from agents.callbacks import EnvScalarsCallback
+from agents.run_files import RunError, read_run, remove_run, write_json_atomic
 from agents.zoo_config import ConfigError, algo_class, load_hyperparameters, parse_policy_kwargs
-
-
-class RunError(ValueError):
-    pass
 
 
 def _versions() -> dict:
@@ -41,8 +42,12 @@ def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_di
 
     import surg_envs  # noqa: F401  (registers the ids)
 
+    from stable_baselines3.common.vec_env import VecCheckNan
+
     monitor_dir.mkdir(parents=True, exist_ok=True)
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs), monitor_dir=str(monitor_dir))
+    venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs), monitor_dir=str(monitor_dir))
+    # a NaN action must fail here, with a message, not kill a SubprocVecEnv worker (EOFError, then close() hangs)
+    return VecCheckNan(venv, raise_exception=True, check_inf=True)
 
 
 def _learning_rate(value):
@@ -102,58 +107,125 @@ class ProgressCallback:
         return _Progress()
 
 
-def _latest_checkpoint(ckpt_dir: Path) -> tuple[int, Path] | None:
-    best = None
-    for p in ckpt_dir.glob("rl_model_*_steps.zip"):
-        m = re.fullmatch(r"rl_model_(\d+)_steps\.zip", p.name)
-        if m and (best is None or int(m.group(1)) > best[0]):
-            best = (int(m.group(1)), p)
-    return best
+def _next_segment(run_dir: Path) -> Path:
+    """``monitor/segment_<k>`` for the next training segment (each start or resume writes its own logs)."""
+    mon = run_dir / "monitor"
+    used = [int(p.name.split("_")[1]) for p in mon.glob("segment_*") if p.name.split("_")[1].isdigit()] \
+        if mon.is_dir() else []
+    return mon / f"segment_{max(used, default=-1) + 1}"
 
 
-def read_run(run_dir: str | Path) -> dict:
-    path = Path(run_dir) / "run.json"
+def _check_steps(name: str, value) -> int | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise RunError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _check_seed(seed) -> int | None:
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32:
+        raise RunError(f"seed must be an integer in [0, 2**32 - 1], got {seed!r}")
+    return int(seed)
+
+
+def _resume_conflicts(saved: dict, *, seed, n_envs, env_kwargs, config) -> list[str]:
+    """Arguments given to a resume that differ from the run's own (``None`` means not given)."""
+    out = []
+    if seed is not None and seed != saved["seed"]:
+        out.append(f"--seed {seed} (the run has {saved['seed']})")
+    workers = int(saved["hyperparameters"].get("n_envs", 1))
+    if n_envs is not None and n_envs != workers:
+        out.append(f"--n-envs {n_envs} (the run has {workers})")
+    if env_kwargs is not None and dict(env_kwargs) != dict(saved["env_kwargs"] or {}):
+        out.append(f"--env-kwargs {json.dumps(env_kwargs)} (the run has {json.dumps(saved['env_kwargs'])})")
+    if config is not None and str(config) != str(saved.get("source_config")):
+        out.append(f"--config {config} (the run used {saved.get('source_config')})")
+    return out
+
+
+def _load_saved_config(run_dir: Path) -> dict:
+    path = run_dir / "config.yml"
     if not path.is_file():
-        raise RunError(f"{run_dir} is not a surg-envs training run (no run.json)")
-    return json.loads(path.read_text())
+        raise RunError(f"{run_dir} has no config.yml: cannot resume it (the run directory is damaged)")
+    try:
+        saved = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise RunError(f"{path} is not valid YAML ({getattr(e, 'problem', e)})") from None
+    keys = ("hyperparameters", "env_kwargs", "seed", "source_config")
+    if not isinstance(saved, dict) or any(k not in saved for k in keys):
+        raise RunError(f"{path} must hold {', '.join(keys)}: the run directory is damaged")
+    return saved
 
 
-def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, timesteps: int | None = None,
-          n_envs: int | None = None, out: str | None = None, resume: str | None = None, overwrite: bool = False,
-          env_kwargs: dict | None = None, checkpoint_freq: int | None = None, progress: bool = True,
-          tensorboard: bool = True, device: str | None = None) -> dict:
-    """Train (or resume) and return the run's ``run.json`` content.
+def _build_model(cls, policy, venv, seed, tb, policy_kwargs, kwargs, source, device):
+    try:
+        return cls(policy, venv, seed=seed, device=device, verbose=0, tensorboard_log=tb,
+                   policy_kwargs=policy_kwargs or None, **kwargs)
+    except (TypeError, ValueError, AssertionError, KeyError) as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ConfigError(f"{source}: {cls.__name__} rejects these hyperparameters: {msg}") from None
+
+
+def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None = None,
+          timesteps: int | None = None, n_envs: int | None = None, out: str | None = None,
+          resume: str | None = None, overwrite: bool = False, env_kwargs: dict | None = None,
+          checkpoint_freq: int | None = None, keep_checkpoints: int | None = ckpt.DEFAULT_KEEP,
+          progress: bool = True, tensorboard: bool = True, log=None, device: str | None = None) -> dict:
+    """Train (or resume) and return the run's ``run.json`` content (plus ``run_dir``).
 
     ``device``: ``auto``, ``cpu`` or ``cuda`` (None: the config's ``device:``, else ``auto``); the one used is
     recorded in ``run.json``. On-policy algorithms train whole rollouts (``n_steps`` x ``n_envs``), so
-    ``timesteps_done`` may exceed the target; ``run.json`` and the returned record hold the steps trained."""
+    ``timesteps_done`` may exceed the target; ``run.json`` and the returned record hold the steps trained.
+
+    ``seed`` defaults to 0 for a new run; on ``resume`` every argument left ``None`` comes from the run, and one
+    that differs from it is refused (``RunError``). ``keep_checkpoints``: how many checkpoints to keep (None: all).
+    """
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
     from surg_envs.registration import env_ids
 
+    log = log or (lambda m: print(m, file=sys.stderr, flush=True))
     if env_id not in env_ids():
         raise RunError(f"unknown env {env_id!r}; registered: {', '.join(env_ids())}")
     cls = algo_class(algo)
+    timesteps, n_envs, seed = _check_steps("timesteps", timesteps), _check_steps("n_envs", n_envs), _check_seed(seed)
+    checkpoint_freq = _check_steps("checkpoint_freq", checkpoint_freq)
+    if keep_checkpoints is not None:
+        keep_checkpoints = _check_steps("keep_checkpoints", keep_checkpoints)
+    if env_kwargs is not None and not isinstance(env_kwargs, dict):
+        raise RunError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
     torch.set_num_threads(1)
-    run_dir = Path(resume or out or f"runs/{env_id.split('/')[-1]}_{algo}_s{seed}")
+    run_dir = Path(resume or out or f"runs/{env_id.split('/')[-1]}_{algo}_s{seed or 0}")
     previous = None
     if resume:
         previous = read_run(run_dir)
         if previous["env_id"] != env_id or previous["algo"] != algo:
             raise RunError(f"{run_dir} holds a {previous['algo']} run on {previous['env_id']}, not {algo} on {env_id}")
-        saved = yaml.safe_load((run_dir / "config.yml").read_text())
+        saved = _load_saved_config(run_dir)
+        conflicts = _resume_conflicts(saved, seed=seed, n_envs=n_envs, env_kwargs=env_kwargs, config=config)
+        if conflicts:
+            raise RunError(f"--resume {run_dir} conflicts with the run: {'; '.join(conflicts)}; leave them out "
+                           f"to continue the run as it was, or start a new run with --out")
         hp, source = dict(saved["hyperparameters"]), saved["source_config"]
-        env_kwargs = saved["env_kwargs"]
-        seed = saved["seed"]
-        target = int(timesteps or previous["target_timesteps"])
+        env_kwargs, seed = saved["env_kwargs"] or {}, int(saved["seed"])
+        target = int(timesteps or previous.get("target_timesteps") or hp["n_timesteps"])
+        done_steps = int(previous.get("timesteps_done", 0))
+        if previous.get("status") == "done" and target <= done_steps:
+            log(f"[train] {run_dir} is already finished ({done_steps:,} steps >= {target:,}); nothing to do "
+                f"(pass --timesteps N > {done_steps:,} to train it further)")
+            return previous | {"run_dir": str(run_dir), "resumed": "finished"}
     else:
+        seed = seed or 0
         if (run_dir / "run.json").exists():
             if not overwrite:
                 raise RunError(f"{run_dir} already holds a run; pass --resume {run_dir} to continue it or "
                                f"--overwrite to replace it")
-            shutil.rmtree(run_dir)
+            remove_run(run_dir)  # only what a previous run wrote: the user's own files stay
         hp, source = load_hyperparameters(algo, env_id, config)
         source = str(source)
         env_kwargs = dict(env_kwargs or {})
@@ -174,59 +246,69 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
     policy_kwargs = parse_policy_kwargs(work.pop("policy_kwargs", None))
     device = resolve_device(device or work.pop("device", None) or "auto")
     work.pop("device", None)
-    venv = _make_venv(env_id, workers, seed, env_kwargs, run_dir / "monitor")
-    action_noise = _action_noise(work, venv)
-    if "learning_rate" in work:
-        work["learning_rate"] = _learning_rate(work["learning_rate"])
-    ckpt_dir = run_dir / "checkpoints"
+    segment = _next_segment(run_dir)
+
+    def make_venv():
+        return _make_venv(env_id, workers, seed, env_kwargs, segment)
+
     tb = str(run_dir / "tb") if tensorboard else None
-    latest = _latest_checkpoint(ckpt_dir) if resume else None
-    if resume and latest is None and not (run_dir / "final_model.zip").exists():
-        raise RunError(f"{run_dir} has no checkpoint to resume from")
-    if latest is not None or (resume and (run_dir / "final_model.zip").exists()):
-        steps, path = latest if latest is not None else (previous["timesteps_done"], run_dir / "final_model.zip")
-        vn_path = path.with_name(path.name.replace("rl_model_", "rl_model_vecnormalize_").replace(".zip", ".pkl")) \
-            if latest is not None else run_dir / "vecnormalize.pkl"
-        if normalize and vn_path.exists():
-            venv = VecNormalize.load(str(vn_path), venv)
-        model = cls.load(str(path), env=venv, device=device, tensorboard_log=tb)
-        rb = path.with_name(path.name.replace("rl_model_", "rl_model_replay_buffer_").replace(".zip", ".pkl"))
-        if latest is not None and rb.exists() and hasattr(model, "load_replay_buffer"):
-            model.load_replay_buffer(str(rb))
+    if resume:
+        loaded = ckpt.load_latest_intact(cls, run_dir, normalize=bool(normalize), make_venv=make_venv, tb=tb, device=device,
+                                         final_first=previous.get("status") == "done", log=log)
+        if loaded is None:
+            raise RunError(f"{run_dir} has no intact checkpoint to resume from"
+                           + (" (normalisation statistics missing or damaged)" if normalize else ""))
+        model, venv = loaded.model, loaded.venv
+        log(f"[train] resuming {run_dir} from {loaded.source.name} ({loaded.steps:,} steps)"
+            + (f"; skipped {len(loaded.skipped)} damaged: {'; '.join(loaded.skipped)}" if loaded.skipped else ""))
     else:
+        venv = make_venv()
+        action_noise = _action_noise(work, venv)
+        if "learning_rate" in work:
+            work["learning_rate"] = _learning_rate(work["learning_rate"])
         if normalize:
             venv = VecNormalize(venv, **norm_kwargs)
         kwargs = dict(work)
         if action_noise is not None:
             kwargs["action_noise"] = action_noise
-        model = cls(policy, venv, seed=seed, device=device, verbose=0, tensorboard_log=tb,
-                    policy_kwargs=policy_kwargs or None, **kwargs)
-    with open(run_dir / "config.yml", "w") as fh:
-        yaml.safe_dump({"env_id": env_id, "algo": algo, "seed": seed, "timesteps": target, "env_kwargs": env_kwargs,
-                        "hyperparameters": used, "source_config": source}, fh, sort_keys=False)
-    info = {"env_id": env_id, "algo": algo, "seed": seed, "target_timesteps": target, "status": "running",
-            "timesteps_done": int(model.num_timesteps), "device": device, **_versions()}
-    (run_dir / "run.json").write_text(json.dumps(info, indent=2))
-    freq = checkpoint_freq or max(100, target // 10)
-    callbacks = CallbackList([
-        CheckpointCallback(save_freq=max(1, freq // workers), save_path=str(ckpt_dir), save_vecnormalize=True,
-                           save_replay_buffer=hasattr(model, "replay_buffer")),
-        ProgressCallback(target, enabled=progress)] + ([EnvScalarsCallback()] if tensorboard else []))
+        try:
+            model = _build_model(cls, policy, venv, seed, tb, policy_kwargs, kwargs, source, device)
+        except ConfigError:
+            venv.close()
+            raise
+        with open(run_dir / "config.yml", "w") as fh:
+            yaml.safe_dump({"env_id": env_id, "algo": algo, "seed": seed, "timesteps": target,
+                            "env_kwargs": env_kwargs, "hyperparameters": used, "source_config": source}, fh,
+                           sort_keys=False)
+    wall_before = float((previous or {}).get("wall_time_s", 0.0))
     t0 = time.perf_counter()
+    info = {"env_id": env_id, "algo": algo, "seed": seed, "target_timesteps": target, "status": "running",
+            "timesteps_done": int(model.num_timesteps), "wall_time_s": wall_before,
+            "segments": int((previous or {}).get("segments", 0)) + 1, "device": device, **_versions()}
+
+    def record(m=None, **extra):
+        info.update(timesteps_done=int((m or model).num_timesteps), wall_time_s=wall_before + time.perf_counter() - t0,
+                    **extra)
+        write_json_atomic(run_dir / "run.json", info)
+
+    record()
+    freq = checkpoint_freq or max(100, target // 10)
+    callbacks = CallbackList([ckpt.checkpoint_callback(run_dir / "checkpoints", freq, keep_checkpoints, record),
+                              ProgressCallback(target, enabled=progress)]
+                             + ([EnvScalarsCallback()] if tensorboard else []))
     start_steps = int(model.num_timesteps)
     remaining = target - start_steps
-    if remaining > 0:
-        model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=False,
-                    tb_log_name=f"{algo}")
-    wall = time.perf_counter() - t0
-    model.save(str(run_dir / "final_model.zip"))
-    if isinstance(model.get_env(), VecNormalize):
-        model.get_env().save(str(run_dir / "vecnormalize.pkl"))
-    venv.close()
-    info.update(status="done", timesteps_done=int(model.num_timesteps),
-                wall_time_s=wall + (previous or {}).get("wall_time_s", 0.0),
-                steps_per_s=(int(model.num_timesteps) - start_steps) / max(wall, 1e-9))
-    (run_dir / "run.json").write_text(json.dumps(info, indent=2))
+    try:
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=False,
+                        tb_log_name=f"{algo}")
+        wall = time.perf_counter() - t0
+        ckpt.save_model(model, run_dir / "final_model.zip")
+        if isinstance(model.get_env(), VecNormalize):
+            ckpt.save_vecnormalize(model.get_env(), run_dir / "vecnormalize.pkl")
+    finally:
+        venv.close()
+    record(status="done", steps_per_s=(int(model.num_timesteps) - start_steps) / max(wall, 1e-9))
     return info | {"run_dir": str(run_dir)}
 
 
@@ -265,17 +347,27 @@ def check_env_kwargs(env_id: str, env_kwargs: dict) -> None:
 
 
 def learning_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """(cumulative env steps, episode return) from the run's Monitor logs, episodes in time order."""
+    """(cumulative env steps, episode return) from the run's Monitor logs (every segment: each start and
+    resume), episodes in time order. The steps count every simulated env step, those of a killed segment after
+    its last checkpoint included."""
     rows = []
-    for f in sorted(Path(run_dir, "monitor").glob("*.monitor.csv")):
+    for f in sorted(Path(run_dir, "monitor").rglob("*.monitor.csv")):
         with open(f) as fh:
-            fh.readline()  # JSON header
+            try:
+                t_start = float(json.loads(fh.readline().lstrip("#")).get("t_start", 0.0))  # JSON header
+            except (json.JSONDecodeError, AttributeError, ValueError):
+                continue
             header = fh.readline().strip().split(",")
+            if not {"r", "l", "t"} <= set(header):
+                continue
             ir, il, it = header.index("r"), header.index("l"), header.index("t")
             for line in fh:
                 parts = line.strip().split(",")
-                if len(parts) >= len(header):
-                    rows.append((float(parts[it]), float(parts[ir]), int(float(parts[il]))))
+                try:  # a line cut short by a kill is skipped
+                    if len(parts) >= len(header):
+                        rows.append((t_start + float(parts[it]), float(parts[ir]), int(float(parts[il]))))
+                except ValueError:
+                    continue
     if not rows:
         return np.zeros(0), np.zeros(0)
     rows.sort()
