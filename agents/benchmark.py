@@ -11,6 +11,7 @@ from datetime import datetime, timezone
 
 import numpy as np
 
+from agents.run_files import RunError, read_run
 from agents.train import learning_curve, train
 from agents.zoo_config import ConfigError, load_budget, load_hyperparameters
 from baselines import registry
@@ -45,8 +46,30 @@ def _evaluate_run(env_id, run_dir, episodes, progress):
                     progress=progress, keep_traces=0)
 
 
+def _train_or_reuse(env_id, algo, seed, steps, run_dir, overwrite, progress, log) -> dict:
+    """Train a benchmark run, or reuse/continue the one already in ``run_dir``: a finished run of the same env,
+    algorithm, seed and budget is reused, an unfinished one resumed. Another run there is replaced only with
+    ``overwrite`` (and then only its own files, see ``agents/run_files.py``)."""
+    if os.path.isfile(os.path.join(run_dir, "run.json")) and not overwrite:
+        prev = read_run(run_dir)
+        same = (prev["env_id"], prev["algo"], prev.get("seed"), prev.get("target_timesteps")) == (
+            env_id, algo, seed, steps)
+        if not same:
+            raise RunError(f"{run_dir} holds another run ({prev['algo']} on {prev['env_id']}, seed "
+                           f"{prev.get('seed')}, {prev.get('target_timesteps')} steps); pass --overwrite to replace "
+                           f"it or choose another --out")
+        log(f"[benchmark] {run_dir}: " + ("reusing the finished run" if prev.get("status") == "done" else
+                                          "resuming the unfinished run"))
+        return train(env_id, algo, timesteps=steps, resume=run_dir, progress=progress, tensorboard=True, log=log)
+    return train(env_id, algo, seed=seed, timesteps=steps, out=run_dir, overwrite=overwrite, progress=progress,
+                 tensorboard=True, log=log)
+
+
 def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir: str = "benchmark",
-                  episodes: int = 5, progress: bool = True, timesteps: int | None = None) -> dict[str, str]:
+                  episodes: int = 5, progress: bool = True, timesteps: int | None = None,
+                  overwrite: bool = False) -> dict[str, str]:
+    if timesteps is not None and (isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1):
+        raise RunError(f"timesteps must be a positive integer, got {timesteps!r}")
     log = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
     os.makedirs(out_dir, exist_ok=True)
     results = {"created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "budget": budget,
@@ -65,18 +88,17 @@ def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir
             except ConfigError as e:
                 log(f"[benchmark] {env_id}: skipping {algo}: {e}")
                 continue
-            steps = int(timesteps or load_budget(budget, env_id, algo, hp))
+            steps = int(timesteps if timesteps is not None else load_budget(budget, env_id, algo, hp))
             runs = []
             for seed in range(seeds):
                 run_dir = os.path.join(out_dir, "runs", f"{env_id.split('/')[-1]}_{algo}_s{seed}")
                 log(f"[benchmark] {env_id}: training {algo} seed {seed} for {steps:,} steps -> {run_dir}")
-                info = train(env_id, algo, seed=seed, timesteps=steps, out=run_dir, overwrite=True, progress=progress,
-                             tensorboard=True)
+                info = _train_or_reuse(env_id, algo, seed, steps, run_dir, overwrite, progress, log)
                 res = _evaluate_run(env_id, run_dir, episodes, progress)
                 curve = learning_curve(run_dir)
                 runs.append({"seed": seed, "run_dir": run_dir, "timesteps": info["timesteps_done"],
                              "device": info.get("device"),
-                             "train_wall_time_s": info["wall_time_s"], "steps_per_s": info["steps_per_s"],
+                             "train_wall_time_s": info["wall_time_s"], "steps_per_s": info.get("steps_per_s"),
                              "aggregate": res["aggregate"],
                              "curve": {"steps": curve[0].tolist(), "episode_return": curve[1].tolist()}})
             entry["agents"][algo] = {"timesteps": steps, "runs": runs, "aggregate": _across_seeds(runs, env_id)}

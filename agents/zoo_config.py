@@ -114,6 +114,40 @@ def validate(algo: str, env_id: str, hp: dict, path) -> None:
     if not isinstance(n, (int, float)) or n <= 0:
         raise ConfigError(f"{path}: {env_id}: n_timesteps must be a positive number, got {n!r}")
     parse_policy_kwargs(hp.get("policy_kwargs"))
+    _check_values(env_id, hp, path)
+
+
+def _check_values(env_id: str, hp: dict, path) -> None:
+    """Types and ranges of the zoo keys (SB3 checks its own arguments when the model is built)."""
+    def bad(key, want):
+        raise ConfigError(f"{path}: {env_id}: {key} must be {want}, got {hp[key]!r}")
+
+    if "n_envs" in hp and (isinstance(hp["n_envs"], bool) or not isinstance(hp["n_envs"], int) or hp["n_envs"] < 1):
+        bad("n_envs", "a positive integer")
+    if "normalize" in hp and not isinstance(hp["normalize"], (bool, dict)):
+        bad("normalize", "true, false or a mapping of VecNormalize arguments")
+    if "noise_type" in hp and hp["noise_type"] not in ("normal", "ornstein-uhlenbeck"):
+        bad("noise_type", "'normal' or 'ornstein-uhlenbeck'")
+    if "noise_std" in hp and (isinstance(hp["noise_std"], bool) or not isinstance(hp["noise_std"], (int, float))
+                              or not hp["noise_std"] >= 0):
+        bad("noise_std", "a number >= 0")
+    lr = hp.get("learning_rate")
+    if lr is not None:
+        if isinstance(lr, str) and lr.startswith("lin_"):
+            try:
+                ok = float(lr[4:]) > 0
+            except ValueError:
+                ok = False
+        else:
+            ok = not isinstance(lr, bool) and isinstance(lr, (int, float)) and lr > 0
+        if not ok:
+            bad("learning_rate", "a positive number or 'lin_<positive number>'")
+    for key, lo in (("batch_size", 1), ("n_steps", 1), ("buffer_size", 1), ("n_epochs", 1), ("learning_starts", 0),
+                    ("gradient_steps", -1)):  # gradient_steps=-1: as many as env steps (SB3)
+        if key in hp and (isinstance(hp[key], bool) or not isinstance(hp[key], int) or hp[key] < lo
+                          or (key == "gradient_steps" and hp[key] == 0)):
+            bad(key, "a positive integer" if lo == 1 else f"an integer >= {lo}"
+                + (" other than 0" if key == "gradient_steps" else ""))
 
 
 def load_budget(budget: str, env_id: str, algo: str, hp: dict) -> int:

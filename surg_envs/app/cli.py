@@ -1,10 +1,13 @@
-"""The ``surg-envs`` command: ``list``, ``rollout``, ``evaluate``, ``reproduce``, ``bench``, ``train`` and
-``benchmark`` (``surg-envs COMMAND --help`` for each). User errors are one line on stderr with exit status 2."""
+"""The ``surg-envs`` command: ``list``, ``rollout``, ``evaluate``, ``reproduce``, ``bench``, ``soak``, ``train`` and
+``benchmark`` (``surg-envs COMMAND --help`` for each). User errors are one line on stderr with exit status 2:
+every option is checked (types and ranges by argparse, output paths writable) before any compute. Output into a
+closed pipe (``surg-envs list | head -1``) ends quietly."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -21,6 +24,51 @@ _CURRENT_ARGS = None  # the parsed command line (read by policy_factory for --de
 
 class CLIError(Exception):
     """A user error: printed as one line, exit status 2."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with its errors as one line (``surg-envs COMMAND: error: ...``), exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def int_at_least(lo: int, hi: int | None = None):
+    """An argparse type: an integer in ``[lo, hi]``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        if value < lo or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"must be an integer in [{lo}, {hi if hi is not None else 'inf'}], "
+                                             f"got {value}")
+        return value
+    return parse
+
+
+POSITIVE = int_at_least(1)
+SEED = int_at_least(0, 2**32 - 1)
+
+
+def require_writable(*paths, directories=()) -> None:
+    """One-line error, before any compute, if an output file (or a file inside an output directory) cannot be
+    written."""
+    from surg_envs.results import check_writable
+
+    try:
+        for path in paths:
+            if path:
+                if os.path.isdir(path):
+                    raise ValueError(f"output path {path!r} is a directory, not a file")
+                check_writable(path)
+        for d in directories:
+            if d:
+                if os.path.exists(d) and not os.path.isdir(d):
+                    raise ValueError(f"output directory {d!r} exists and is not a directory")
+                check_writable(os.path.join(d, "probe"), "output directory")
+    except ValueError as e:
+        raise CLIError(str(e)) from None
 
 
 def parse_json_arg(name: str, text: str | None) -> dict:
@@ -137,6 +185,7 @@ def cmd_evaluate(args) -> int:
     if args.plot:
         require_matplotlib("--plot")
     check_env_kwarg_names(env_id, env_kwargs)
+    require_writable(args.json, args.plot)
     factory = policy_factory(policy, env_id, policy_kwargs)
     if not policy.startswith("sb3:"):
         env_kwargs = {**registry.env_kwargs_for(policy, env_id), **env_kwargs}
@@ -167,6 +216,7 @@ def cmd_reproduce(args) -> int:
     if args.episodes < 1:
         raise CLIError(f"--episodes must be a positive integer, got {args.episodes}")
     require_matplotlib(f"reproduce {args.name} (it writes a figure)")
+    require_writable(directories=[args.out])
     mod = importlib.import_module(REPRODUCTIONS[args.name])
     extra = {}
     if args.env is not None:
@@ -189,6 +239,7 @@ def cmd_bench(args) -> int:
 
     envs = args.envs or None
     require_envs(*(envs or []))
+    require_writable(args.json, args.md)
     results = benchmark.run(quick=args.quick, envs=envs, progress=not args.quiet)
     print(benchmark.markdown(results))
     benchmark.write(results, args.json, args.md)
@@ -220,23 +271,32 @@ def cmd_train(args) -> int:
     if args.algo not in ALGOS:
         raise CLIError(f"unknown algorithm {args.algo!r}; available: {', '.join(ALGOS)}")
     require_envs(args.env)
-    for name in ("timesteps", "n_envs"):
-        v = getattr(args, name)
-        if v is not None and v < 1:
-            raise CLIError(f"--{name.replace('_', '-')} must be a positive integer, got {v}")
+    if args.resume and args.out:
+        raise CLIError("--resume DIR continues the run in DIR: leave out --out")
+    if args.resume and args.overwrite:
+        raise CLIError("--resume and --overwrite contradict each other: resume keeps the run, overwrite replaces it")
+    if args.config and not os.path.isfile(args.config):
+        raise CLIError(f"--config {args.config!r}: no such file")
+    require_writable(directories=[args.resume or args.out or "runs"])
+    env_kwargs = parse_json_arg("--env-kwargs", args.env_kwargs) if args.env_kwargs is not None else None
+    if env_kwargs is not None and not args.resume:
+        make_env(args.env, env_kwargs).close()  # bad env kwargs fail here, in one line, before any training
     try:
         info = train(args.env, args.algo, config=args.config, seed=args.seed, timesteps=args.timesteps,
                      n_envs=args.n_envs, out=args.out, resume=args.resume, overwrite=args.overwrite,
-                     env_kwargs=parse_json_arg("--env-kwargs", args.env_kwargs), progress=not args.quiet,
+                     env_kwargs=env_kwargs, progress=not args.quiet, keep_checkpoints=args.keep_checkpoints or None,
                      device=args.device)
     except ValueError as e:
         raise CLIError(str(e)) from None
+    if info.get("resumed") == "finished":
+        print(f"{info['run_dir']} is already finished ({info['timesteps_done']:,} steps); nothing to do")
+        return 0
     extra = ""
     if info["timesteps_done"] != info["target_timesteps"]:
         extra = (f" (target {info['target_timesteps']:,}: {info['algo']} trains whole rollouts of n_steps x n_envs "
                  f"steps, so it stops at the first rollout boundary past the target)")
     print(f"trained {info['algo']} on {info['env_id']} for {info['timesteps_done']:,} steps{extra} in "
-          f"{info['wall_time_s']:.1f} s ({info['steps_per_s']:,.0f} steps/s) on {info.get('device', 'cpu')}: "
+          f"{info['wall_time_s']:.1f} s ({info.get('steps_per_s', 0.0):,.0f} steps/s) on {info.get('device', 'cpu')}: "
           f"{info['run_dir']}")
     write_zoo_copy(args, info)
     print(f"evaluate it with: surg-envs evaluate --env {info['env_id']} --policy sb3:{info['run_dir']}")
@@ -350,9 +410,11 @@ def cmd_benchmark(args) -> int:
         raise CLIError(f"unknown algorithm(s) {bad}; available: {', '.join(ALGOS)}")
     if args.seeds < 1 or args.episodes < 1:
         raise CLIError("--seeds and --episodes must be positive integers")
+    require_writable(directories=[args.out])
     try:
         paths = run_benchmark(envs, algos, seeds=args.seeds, budget=args.budget, out_dir=args.out,
-                              episodes=args.episodes, progress=not args.quiet, timesteps=args.timesteps)
+                              episodes=args.episodes, progress=not args.quiet, timesteps=args.timesteps,
+                              overwrite=args.overwrite)
     except ValueError as e:
         raise CLIError(str(e)) from None
     print(open(paths["table"]).read())
@@ -394,6 +456,38 @@ def write_bc_rows(envs, args) -> None:
         print(f"wrote {kind}: {path}")
 
 
+def cmd_soak(args) -> int:
+    from surg_envs.app import soak
+    from surg_envs.results import write_json
+
+    envs = args.env or env_ids()
+    require_envs(*envs)
+    require_writable(args.json, args.md)
+    env_kwargs = parse_json_arg("--env-kwargs", args.env_kwargs)
+    for env_id in envs:
+        make_env(env_id, env_kwargs).close()
+        policy_factory(args.policy, env_id, {})
+    records = []
+    for env_id in envs:
+        try:
+            records.append(soak.soak(env_id, args.steps, policy=args.policy, seed=args.seed, env_kwargs=env_kwargs,
+                                     progress=not args.quiet))
+        except (TypeError, ValueError) as e:
+            raise CLIError(f"{env_id}: {e}") from None
+    table = soak.markdown(records)
+    print(table)
+    if args.json:
+        write_json(args.json, {"soak": records})
+        print(f"wrote {args.json}")
+    if args.md:
+        with open(args.md, "w") as fh:
+            fh.write(table + "\n")
+        print(f"wrote {args.md}")
+    bad = sum(r["nonfinite_observations"] + r["nonfinite_rewards"] + r["exceptions"] + r["observations_outside_space"]
+              for r in records)
+    return 1 if bad else 0
+
+
 def cmd_rollout(args) -> int:
     env_kwargs = parse_json_arg("--env-kwargs", args.env_kwargs)
     policy_kwargs = parse_json_arg("--policy-kwargs", args.policy_kwargs)
@@ -425,7 +519,7 @@ def cmd_rollout(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="surg-envs", description=f"surg-envs {surg_envs.__version__}")
+    parser = OneLineParser(prog="surg-envs", description=f"surg-envs {surg_envs.__version__}")
     parser.add_argument("--version", action="version", version=f"surg-envs {surg_envs.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -437,16 +531,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", required=True, help="env id, e.g. SurgEnvs/TrocarTeleop-v0")
     p.add_argument("--policy", default="random", help="policy name (see 'surg-envs list --policies')")
     p.add_argument("--steps", type=int, default=1000)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=SEED, default=0)
     p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs")
     p.add_argument("--policy-kwargs", default=None, help="JSON object of policy parameters")
     p.set_defaults(func=cmd_rollout)
+
+    p = sub.add_parser("soak", help="run envs for N steps: NaN, warnings, instability flags, memory growth")
+    p.add_argument("--env", nargs="*", default=None, help="env id(s) (default: every registered env)")
+    p.add_argument("--steps", type=POSITIVE, default=100_000, help="control steps per env")
+    p.add_argument("--policy", default="random", help="policy name (default: random)")
+    p.add_argument("--seed", type=SEED, default=0)
+    p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs")
+    p.add_argument("--json", default=None, help="write the results JSON here")
+    p.add_argument("--md", default=None, help="write the markdown table here")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_soak)
 
     p = sub.add_parser("evaluate", help="evaluate a policy over episodes: metrics table, JSON, plot")
     p.add_argument("--env", default=None, help="env id (or env_id in --config)")
     p.add_argument("--policy", default=None, help="policy name (see 'surg-envs list --policies')")
     p.add_argument("--episodes", type=int, default=5)
-    p.add_argument("--seed", type=int, default=0, help="episode i uses seed S+i for env and policy")
+    p.add_argument("--seed", type=SEED, default=0, help="episode i uses seed S+i for env and policy")
     p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs (overrides --config)")
     p.add_argument("--policy-kwargs", default=None, help="JSON object of policy parameters (overrides --config)")
     p.add_argument("--config", default=None, help="YAML file or named config with env_id/env_kwargs/policy_kwargs")
@@ -460,12 +565,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", default=None, help="env id (not needed with --algo bc: the dataset names it)")
     p.add_argument("--algo", required=True, help="ppo, sac, td3, or bc (behaviour cloning from --dataset)")
     p.add_argument("--config", default=None, help="zoo-format YAML (default: configs/agents/<algo>.yml)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--timesteps", type=int, default=None, help="env steps (default: the config's n_timesteps)")
-    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the config's n_envs)")
+    p.add_argument("--seed", type=SEED, default=None, help="seed (default 0; on --resume: the run's)")
+    p.add_argument("--timesteps", type=POSITIVE, default=None, help="env steps (default: the config's n_timesteps)")
+    p.add_argument("--n-envs", type=POSITIVE, default=None, help="parallel envs (default: the config's n_envs)")
+    p.add_argument("--keep-checkpoints", type=int_at_least(0), default=3,
+                   help="checkpoints to keep, newest first (0: all; default 3)")
     p.add_argument("--out", default=None, help="run directory (default: runs/<env>_<algo>_s<seed>)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue an interrupted run")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing run in --out (only the files a run writes; yours stay)")
     p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"),
@@ -498,9 +606,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("benchmark", help="reference controllers vs trained agents over seeds: table, JSON, curves")
     p.add_argument("--envs", nargs="*", default=None)
     p.add_argument("--algos", nargs="*", default=None, help="ppo sac td3 (default: all)")
-    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--seeds", type=POSITIVE, default=3)
     p.add_argument("--budget", choices=("small", "full"), default="small")
-    p.add_argument("--timesteps", type=int, default=None, help="override the budget (env steps per run)")
+    p.add_argument("--timesteps", type=POSITIVE, default=None, help="override the budget (env steps per run)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing runs that differ (default: reuse finished runs, resume unfinished ones)")
     p.add_argument("--episodes", type=int, default=5, help="evaluation episodes per policy")
     p.add_argument("--out", default="benchmark", help="output directory")
     p.add_argument("--quiet", action="store_true")
@@ -513,7 +623,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("name", help="krupa-fig3, duindam-fig3, duindam-fig4 or heart-comparison")
     p.add_argument("--out", default="results", help="output directory (default: results/)")
     p.add_argument("--episodes", type=int, default=3, help="episodes (noise seeds) per cell")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=SEED, default=0)
     p.add_argument("--robustness", action="store_true", help="add the robustness rows (noise, friction, g and d)")
     p.add_argument("--env", default=None, help="env version to reproduce on, where the reproduction offers several "
                                                "(krupa-fig3: SurgEnvs/TrocarTeleop-v0 (default) or -v1)")
@@ -563,9 +673,20 @@ def main(argv: list[str] | None = None) -> int:
     _CURRENT_ARGS = args
     try:
         return args.func(args)
-    except CLIError as e:
-        print(f"surg-envs {args.command}: error: {e}", file=sys.stderr)
+    except (CLIError, ValueError) as e:  # user errors: one line (the project's checks raise one-line ValueErrors)
+        print(f"surg-envs {args.command}: error: {str(e).splitlines()[0] if str(e) else type(e).__name__}",
+              file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (| head): stop quietly, no traceback
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return 141
+    except KeyboardInterrupt:
+        print(f"surg-envs {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
