@@ -226,3 +226,15 @@ def test_numpy_scalars_and_arrays_are_accepted_like_python_numbers(env_id):
     env = gym.make(env_id, **numpy_kwargs)
     env.reset(seed=0)
     env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_every_boolean_and_numeric_kwarg_refuses_the_wrong_type(env_id):
+    """Not left to chance: each boolean kwarg refuses ``'false'`` and ``1``, each numeric one ``'1'`` and ``True``."""
+    for name, d in signature(env_id).items():
+        if name in FILES:
+            continue
+        wrong = ["false", 1] if is_bool(d) else [str(d), True] if is_number(d) else []
+        for v in wrong:
+            with pytest.raises((ValueError, TypeError), match=name):
+                gym.make(env_id, **{name: v})

@@ -54,7 +54,7 @@ def test_horizon_is_counted_in_steps(env_id):
     # accumulated time drifts: the horizon must not depend on it
     n = 0
     while True:
-        env.data.time += 1e-7  # a clock that runs slightly fast would end the episode early with a time test
+        env.data.time += 1e-3  # accumulated time that runs fast must not end the episode early
         _, _, term, trunc, info = env.step(ZERO)
         n += 1
         if term or trunc:
@@ -219,3 +219,15 @@ def test_soak_counts_instability(monkeypatch):
     r = soak.soak(TROCAR, 200, progress=False)
     assert r["unstable_steps"] == 4 and r["unstable_reasons"] == {"injected": 4}
     assert r["termination_reasons"].get("sim_unstable") == 4
+
+
+@pytest.mark.parametrize("env_id", env_ids())
+def test_a_non_finite_observation_ends_the_episode_with_a_flag(env_id, monkeypatch):
+    env = gym.make(env_id).unwrapped
+    obs0, _ = env.reset(seed=0)
+    real = type(env)._observation
+    monkeypatch.setattr(type(env), "_observation", lambda self: real(self) * np.float32(np.nan))
+    obs, reward, term, trunc, info = env.step(ZERO)
+    assert info["sim_unstable"] and trunc and "non-finite" in info["unstable_reason"]
+    np.testing.assert_array_equal(obs, obs0)  # the last valid observation
+    assert np.isfinite(reward)
