@@ -29,6 +29,8 @@ CASES = {
     "soak": (["soak", "--env", TROCAR, "--steps", "0"], "--steps"),
     "train": (["train", "--env", TROCAR, "--algo", "ppo", "--timesteps", "0"], "--timesteps"),
     "benchmark": (["benchmark", "--envs", TROCAR, "--algos", "ppo", "--timesteps", "-10"], "--timesteps"),
+    "collect": (["collect", "--env", TROCAR, "--policy", "zero", "--dataset-id", "a/b-v0", "--seed", "-3"], "--seed"),
+    "configs": (["configs", "nope"], "invalid choice"),
 }
 
 

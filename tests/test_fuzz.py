@@ -35,9 +35,19 @@ ENV_IDS = env_ids()
 COSTLY = {"physics_dt": [0.002, 0.001, np.float32(0.002), np.float64(0.001), 0.0, -1.0, 0.003, "0.002", True],
           "control_freq": [100, 50.0, np.int64(100), 0, 7, -100, "100", 1e9],
           "width": [64, np.int64(64), 64.5, 0, "64"], "height": [48, np.int32(48), 1e9, -1, None],
-          "render_mode": [None, "rgb_array", "depth_array", "human-ish", 3]}  # "human": gymnasium's pygame wrapper
+          # not "human" (gymnasium wraps it in its pygame viewer) nor a non-string (gymnasium.make itself fails on it)
+          "render_mode": [None, "rgb_array", "depth_array", "human-ish", "rgb_array_list"]}
 #: kwargs whose valid values are files or recordings: only None and junk
 FILES = {"ecg", "ecg_fs", "heart_recording"}
+#: (env id, kwarg) pairs left out of the fuzzing because of a defect of that env found by it, each with a strict
+#: xfail test below that turns red once the env is fixed (then delete both)
+KNOWN_DEFECTS = {  # (env id, kwarg): (a value that shows it, what goes wrong)
+    ("SurgEnvs/CleaningSuction-v0", "width"): (64, "a narrow camera image (width=64 at height 480) makes every reset "
+                                                   "fail with RuntimeError 'could not draw a region outline'"),
+    ("SurgEnvs/CleaningSuction-v0", "obs_width"): (2.0**31, "used (offwidth) before it is validated: a multi-line "
+                                                            "MuJoCo TypeError instead of the range message"),
+    ("SurgEnvs/CleaningSuction-v0", "obs_height"): (2.0**31, "same as obs_width"),
+}
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True,
                 database=None)  # no .hypothesis/ directory in the checkout
 STEPS = 8
@@ -78,13 +88,17 @@ def values_for(name, default):
     if isinstance(default, (int, float)) or default is None:
         return st.one_of(numbers(default), junk()) if default is not None else st.one_of(st.none(), numbers(1.0),
                                                                                        junk())
+    if isinstance(default, (tuple, list)) and default and isinstance(default[0], (tuple, list)):  # pairs
+        return st.one_of(st.just(default), st.just(np.asarray(default)), st.lists(st.lists(
+            st.floats(allow_nan=True, allow_infinity=True), max_size=3), max_size=4), numbers(1.0), junk())
     if isinstance(default, (tuple, list)):
         n = len(default)
         elems = st.floats(allow_nan=True, allow_infinity=True)
         return st.one_of(
             st.lists(elems, min_size=0, max_size=n + 2),
             st.lists(st.floats(-1e3, 1e3), min_size=n, max_size=n).map(np.asarray),
-            st.just(np.asarray(default, dtype=np.float32)), st.just(list(default)), numbers(default[0]), junk())
+            st.just(np.asarray(default, dtype=np.float32)), st.just(list(default)),
+            numbers(default[0] if default else 1.0), junk())
     if isinstance(default, str):
         return st.one_of(st.just(default), st.text(max_size=8), st.integers(), junk())
     if isinstance(default, dict):
@@ -94,7 +108,7 @@ def values_for(name, default):
 
 def kwargs_strategy(env_id: str):
     sig = signature(env_id)
-    names = sorted(sig)
+    names = sorted(n for n in sig if (env_id, n) not in KNOWN_DEFECTS)
     pair = st.sampled_from(names).flatmap(lambda n: st.tuples(st.just(n), values_for(n, sig[n])))
     return st.lists(pair, min_size=1, max_size=3).map(dict)
 
@@ -238,3 +252,19 @@ def test_every_boolean_and_numeric_kwarg_refuses_the_wrong_type(env_id):
         for v in wrong:
             with pytest.raises((ValueError, TypeError), match=name):
                 gym.make(env_id, **{name: v})
+
+
+@pytest.mark.parametrize("env_id, name", sorted(KNOWN_DEFECTS))
+@pytest.mark.xfail(strict=True, reason="known env defect found by the fuzzing (see KNOWN_DEFECTS)")
+def test_known_defects_still_present(env_id, name):
+    try:
+        env = gym.make(env_id, **{name: KNOWN_DEFECTS[env_id, name][0]})
+    except Exception as e:  # noqa: BLE001
+        assert_clear_error(e)
+        return
+    try:
+        env.reset(seed=0)
+    except Exception as e:  # noqa: BLE001
+        assert_clear_error(e)
+    finally:
+        env.close()

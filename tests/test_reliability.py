@@ -22,20 +22,24 @@ TROCAR, HEART = "SurgEnvs/TrocarTeleop-v0", "SurgEnvs/BeatingHeart-v0"
 ZERO = np.zeros(6, dtype=np.float32)
 
 
+def zeros(env) -> np.ndarray:
+    return np.zeros(env.action_space.shape, dtype=np.float32)
+
+
 @pytest.mark.parametrize("env_id", env_ids())
 def test_step_before_reset_and_after_the_end_raises(env_id):
     env = gym.make(env_id, horizon_s=0.05).unwrapped  # unwrapped: not Gymnasium's OrderEnforcing
     with pytest.raises(RuntimeError, match="before reset"):
-        env.step(ZERO)
+        env.step(zeros(env))
     env.reset(seed=0)
     while True:
-        _, _, term, trunc, info = env.step(ZERO)
+        _, _, term, trunc, info = env.step(zeros(env))
         if term or trunc:
             break
     with pytest.raises(RuntimeError, match="after the episode ended"):
-        env.step(ZERO)
+        env.step(zeros(env))
     env.reset(seed=1)
-    env.step(ZERO)  # a reset clears it
+    env.step(zeros(env))  # a reset clears it
 
 
 @pytest.mark.parametrize("env_id", env_ids())
@@ -43,7 +47,7 @@ def test_vector_autoreset_still_works(env_id):
     envs = gym.make_vec(env_id, num_envs=2, vectorization_mode="sync", horizon_s=0.03)
     envs.reset(seed=0)
     for _ in range(10):  # several episode ends: the vector env resets before stepping again
-        envs.step(np.zeros((2, 6), dtype=np.float32))
+        envs.step(np.zeros((2,) + envs.single_action_space.shape, dtype=np.float32))
     envs.close()
 
 
@@ -55,11 +59,11 @@ def test_horizon_is_counted_in_steps(env_id):
     n = 0
     while True:
         env.data.time += 1e-3  # accumulated time that runs fast must not end the episode early
-        _, _, term, trunc, info = env.step(ZERO)
+        _, _, term, trunc, info = env.step(zeros(env))
         n += 1
         if term or trunc:
             break
-    assert info["termination_reason"] in ("horizon", "recording_end") and n == 20
+    assert info["termination_reason"] in ("horizon", "recording_end") and n == round(0.2 / env.control_dt)
 
 
 def test_a_separated_trocar_chain_is_flagged_with_a_reason():
@@ -227,7 +231,7 @@ def test_a_non_finite_observation_ends_the_episode_with_a_flag(env_id, monkeypat
     obs0, _ = env.reset(seed=0)
     real = type(env)._observation
     monkeypatch.setattr(type(env), "_observation", lambda self: real(self) * np.float32(np.nan))
-    obs, reward, term, trunc, info = env.step(ZERO)
+    obs, reward, term, trunc, info = env.step(zeros(env))
     assert info["sim_unstable"] and trunc and "non-finite" in info["unstable_reason"]
     np.testing.assert_array_equal(obs, obs0)  # the last valid observation
     assert np.isfinite(reward)

@@ -530,7 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("rollout", help="run a policy in an env for N steps and print steps per second")
     p.add_argument("--env", required=True, help="env id, e.g. SurgEnvs/TrocarTeleop-v0")
     p.add_argument("--policy", default="random", help="policy name (see 'surg-envs list --policies')")
-    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--steps", type=POSITIVE, default=1000)
     p.add_argument("--seed", type=SEED, default=0)
     p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs")
     p.add_argument("--policy-kwargs", default=None, help="JSON object of policy parameters")
@@ -550,7 +550,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="evaluate a policy over episodes: metrics table, JSON, plot")
     p.add_argument("--env", default=None, help="env id (or env_id in --config)")
     p.add_argument("--policy", default=None, help="policy name (see 'surg-envs list --policies')")
-    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--episodes", type=POSITIVE, default=5)
     p.add_argument("--seed", type=SEED, default=0, help="episode i uses seed S+i for env and policy")
     p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs (overrides --config)")
     p.add_argument("--policy-kwargs", default=None, help="JSON object of policy parameters (overrides --config)")
@@ -579,8 +579,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"),
                    help="torch device (default: the config's device:, else auto = cuda if available)")
     p.add_argument("--dataset", default=None, help="Minari dataset id for --algo bc")
-    p.add_argument("--bc-episodes", type=int, default=None, help="bc: use the dataset's first N episodes (all)")
-    p.add_argument("--epochs", type=int, default=None, help="bc: passes over the data (agents/bc.py default)")
+    p.add_argument("--bc-episodes", type=POSITIVE, default=None, help="bc: use the dataset's first N episodes (all)")
+    p.add_argument("--epochs", type=POSITIVE, default=None, help="bc: passes over the data (agents/bc.py default)")
     p.add_argument("--zoo-log-folder", default=None, metavar="LOGS",
                    help="also write the run in rl-zoo3's layout LOGS/<algo>/<EnvName>_<n>/")
     p.set_defaults(func=cmd_train)
@@ -588,9 +588,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("collect", help="record a Minari dataset of a policy's episodes (needs the datasets extra)")
     p.add_argument("--env", default=None, help="env id (or env_id in --config)")
     p.add_argument("--policy", default=None, help="policy name or sb3:DIR (a surg-envs or rl-zoo3 run)")
-    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--episodes", type=POSITIVE, default=10)
     p.add_argument("--dataset-id", required=True, help="NAMESPACE/NAME-vK, e.g. surgenvs/trocar-hybrid_ls-v0")
-    p.add_argument("--seed", type=int, default=0, help="episode i uses seed S+i for env and policy")
+    p.add_argument("--seed", type=SEED, default=0, help="episode i uses seed S+i for env and policy")
     p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs (overrides --config)")
     p.add_argument("--policy-kwargs", default=None, help="JSON object of policy parameters (overrides --config)")
     p.add_argument("--config", default=None, help="YAML file or named config with env_id/env_kwargs/policy_kwargs")
@@ -611,10 +611,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timesteps", type=POSITIVE, default=None, help="override the budget (env steps per run)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace existing runs that differ (default: reuse finished runs, resume unfinished ones)")
-    p.add_argument("--episodes", type=int, default=5, help="evaluation episodes per policy")
+    p.add_argument("--episodes", type=POSITIVE, default=5, help="evaluation episodes per policy")
     p.add_argument("--out", default="benchmark", help="output directory")
     p.add_argument("--quiet", action="store_true")
-    p.add_argument("--bc-episodes", type=int, nargs="*", default=None, metavar="N",
+    p.add_argument("--bc-episodes", type=POSITIVE, nargs="*", default=None, metavar="N",
                    help="also clone each env's reference from N demonstration episodes (e.g. 1 10 100)")
     p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"), help="torch device (default: auto)")
     p.set_defaults(func=cmd_benchmark)
@@ -622,7 +622,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="reproduce a paper figure: figure, table, JSON")
     p.add_argument("name", help="krupa-fig3, duindam-fig3, duindam-fig4 or heart-comparison")
     p.add_argument("--out", default="results", help="output directory (default: results/)")
-    p.add_argument("--episodes", type=int, default=3, help="episodes (noise seeds) per cell")
+    p.add_argument("--episodes", type=POSITIVE, default=3, help="episodes (noise seeds) per cell")
     p.add_argument("--seed", type=SEED, default=0)
     p.add_argument("--robustness", action="store_true", help="add the robustness rows (noise, friction, g and d)")
     p.add_argument("--env", default=None, help="env version to reproduce on, where the reproduction offers several "

@@ -16,6 +16,9 @@ class RewardTerms:
 
     def __init__(self, defaults: Mapping[str, float], overrides: Mapping[str, float] | None = None):
         weights = dict(defaults)
+        if overrides is not None and not isinstance(overrides, Mapping):
+            raise ValueError(f"reward_weights must be a mapping of term -> weight (terms: {sorted(weights)}), "
+                             f"got {overrides!r}")
         for name, value in (overrides or {}).items():
             if name not in weights:
                 raise ValueError(f"reward_weights has unknown term {name!r}; valid terms: {sorted(weights)}")
