@@ -67,7 +67,9 @@ def test_train_bc_cli_evaluate_and_zoo_layout(dataset, tmp_path, capsys):
     zoo_dir = logs / "ppo" / "SurgEnvs-TrocarTeleop-v0_1"
     assert (zoo_dir / "SurgEnvs-TrocarTeleop-v0.zip").is_file()
     run = read_zoo_run(zoo_dir)
-    assert run["env_id"] == ENV_ID and run["env_kwargs"] == SHORT and run["vecnormalize_path"]
+    # the recorded kwargs are the env's full spec kwargs: the registration row's defaults and the user's
+    assert run["env_id"] == ENV_ID and run["env_kwargs"] == {**gym.spec(ENV_ID).kwargs, **SHORT}
+    assert run["vecnormalize_path"]
     # the zoo copy and the surg-envs run act identically
     for policy in (f"sb3:{out}", f"sb3:{zoo_dir}"):
         assert main(["evaluate", "--env", ENV_ID, "--policy", policy, "--episodes", "1", "--quiet", "--device",
