@@ -184,3 +184,45 @@ def test_every_heart_policy_survives_the_phantom_and_perfect_is_best():
         assert not m["collided"] and m["survived_fraction"] == pytest.approx(1.0, abs=0.01), (name, m)
         rms[name] = m["rms_position_error_mm"]
     assert rms["heart_perfect"] < 0.5 * min(v for k, v in rms.items() if k != "heart_perfect"), rms
+
+
+def test_monitor_latency_is_bridged_only_for_an_on_time_beat():
+    """An ECG monitor holds its phase just below 1 until the detector reports the R peak (~0.2 s): an on-time beat
+    reported late is bridged (no event), a premature beat (reset early), a late beat (hold beyond the bridge)
+    and a hold in mid-cycle are events."""
+    from baselines.heart.policies import _PhaseMonitor
+
+    dt, rr, lat = 0.01, 1.0, 0.2
+
+    def feed(phases, bridge_s=0.3):
+        m = _PhaseMonitor(dt, 0.08, 0.1, bridge_s=bridge_s)
+        return m, [m.step(float(x)) for x in phases]
+
+    ramp = list(np.arange(0.0, 1.0, dt / rr))
+    on_time = ramp + [1.0 - 1e-9] * int(lat / dt) + [(lat + dt) / rr + k * dt for k in range(20)]
+    m, ev = feed(ramp + on_time)
+    assert not any(ev) and m.cycles >= 1
+    m, ev = feed(ramp + on_time, bridge_s=0.0)  # without the bridge every beat is an event
+    assert any(ev)
+    late = ramp + ramp + [1.0 - 1e-9] * 50 + [0.05 + k * dt for k in range(10)]
+    assert any(feed(late)[1])
+    premature = ramp + ramp[:60] + [0.2 + k * dt for k in range(20)]
+    assert any(feed(premature)[1])
+    mid_hold = ramp + ramp[:50] + [0.5] * 20 + [0.5 + k * dt for k in range(20)]
+    assert any(feed(mid_hold)[1])
+
+
+def test_estimator_beats_feedback_on_the_phantom():
+    """Cardiac phase from motion (~0.04 cycle rms error) refined against the fitted shape (phase tracking): the
+    estimating policy beats feedback on a 20 s phantom (feed-forward from ~7 s), without colliding."""
+    tr = _tracks(5, duration_s=20.0, respiration=False, heart_rate_hz=1.5)
+    rec = {"t": tr.t, "points": tr.points}
+    rms = {}
+    for name in ("heart_feedback", "duindam_sastry"):
+        res = evaluate(V1, lambda env, n=name: registry.policy_for(env, n), episodes=1,
+                       env_kwargs={"heart_recording": rec, "horizon_s": float(tr.t[-1])}, progress=False,
+                       keep_traces=0)
+        m = res["per_episode"][0]["metrics"]
+        assert not m["collided"] and m["survived_fraction"] == pytest.approx(1.0, abs=0.01), (name, m)
+        rms[name] = m["rms_position_error_mm"]
+    assert rms["duindam_sastry"] < 0.8 * rms["heart_feedback"], rms

@@ -157,37 +157,65 @@ class _PhaseMonitor:
     by more than ``jump`` cycles off the expected increment was *reset* (a detection arriving late, a premature
     beat). Held and reset are events: the caller stops feeding forward. The rate is a low-pass (time constant
     ``rate_tau``) of the increments that were neither; ``cycles`` counts the wraps since the last event.
+
+    Monitor latency (``bridge_s`` > 0): an ECG monitor holds its phase just below 1 from the R peak until the
+    detector reports it (~0.2 s for Pan-Tompkins). A hold that starts above ``bridge_from`` after at least one
+    regular cycle is *bridged*: it is no event for up to ``bridge_s``; when the phase moves again, the jump is
+    judged against the time elapsed since it stopped (``rate * held``), so an on-time beat reported late is
+    consistent and a premature or late one is a reset. ``bridging`` is True during such a hold; a hold longer
+    than ``bridge_s`` (a late beat, a pause) is an event as before.
     """
 
-    def __init__(self, dt: float, hold_s: float, jump: float, rate_tau: float = 0.5):
+    def __init__(self, dt: float, hold_s: float, jump: float, rate_tau: float = 0.1, bridge_s: float = 0.0,
+                 bridge_from: float = 0.9):
         self.dt, self.hold_s, self.jump = dt, hold_s, jump
+        self.bridge_s, self.bridge_from = bridge_s, bridge_from
         self.a = dt / (rate_tau + dt)
         self.prev = None
         self.moved = False
         self.rate = None
         self.held = 0.0
         self.cycles = 0
+        self.bridging = False
+        self.started = self.confirmed = False
 
     def step(self, phi: float) -> bool:
         """Feed the observed phase; True when this step is an event (held too long, reset, or first motion)."""
         prev, self.prev = self.prev, phi
+        self.started = self.confirmed = False
         if prev is None:
             return False
         inc = (phi - prev) % 1.0
         if inc < 1e-9:
             if not self.moved:  # absent, not held
                 return False
+            if self.held == 0.0:
+                self.bridging = self.bridge_s > 0 and self.rate is not None and prev > self.bridge_from
             self.held += self.dt
-            return self.moved and self.rate is not None and self.held - self.dt < self.hold_s <= self.held
+            limit = self.bridge_s if self.bridging else self.hold_s
+            if self.held - self.dt < limit <= self.held:
+                self.bridging = False
+                return self.rate is not None
+            return False
+        held, bridged = self.held, self.bridging
         self.held = 0.0
+        self.bridging = False
         if not self.moved:  # an absent phase starts moving: a new component, everything restarts
-            self.moved = True
+            self.moved = self.started = True
             self.cycles = 0
             return True
         signed = inc if inc < 0.5 else inc - 1.0
         if self.rate is None:
             if 0 < signed < 0.5:
                 self.rate = signed / self.dt
+            return False
+        if bridged:  # the detection of an on-time beat arrives: judge the jump against the time elapsed
+            dev = (signed - self.rate * (held + self.dt) + 0.5) % 1.0 - 0.5
+            if abs(dev) > self.jump:
+                self.cycles = 0
+                return True
+            self.cycles += 1
+            self.confirmed = True
             return False
         if abs(signed - self.rate * self.dt) > self.jump:
             self.cycles = 0
@@ -213,12 +241,35 @@ class _PredictingPolicy(HeartSyncPolicy):
     and the measurement disagree by more than ``disagree_m`` (low-passed over 0.05 s), and for ``holdoff_s``
     after a phase is held longer than ``hold_tolerance_s`` or jumps by more than ``jump_tolerance`` cycles: it
     never extrapolates through a held phase or a phase reset. Samples with an invalid phase are not fitted.
+
+    Additions measured on recordings (issue 14, ``surg-envs reproduce heart-recordings``):
+
+    * ``trust_ratio`` (0.8): besides ``trust_residual_m``, the held-back residual must be below ``trust_ratio``
+      times the RMS tracking error observed while running on feedback alone (2 s running mean of
+      ``relative_position_error``): feed-forward only when it predicts better than feedback tracks.
+    * ``phase_track`` (True): the phases used are the policy's own, advanced at the observed rate and pulled
+      towards the observed phase (time constant ``phase_pull_s``, 0.3 s; snapped to it after every event), and,
+      while the fit is trusted, the cardiac phase is refined against the fitted shape: a normalised-LMS step
+      ``dphi = dt / phase_match_s * g.(p_meas - p_pred) / (|g|^2 + phase_match_floor^2)`` with
+      ``g = dp/dphi_h`` of the fit (``phase_match_s`` 0.1 s, floor 2 mm/cycle, at most ``phase_match_max`` =
+      0.15 cycle from the observed phase). Phases estimated from motion err by ~0.04 cycle rms; the refinement
+      is what lets the fit beat feedback on the phantom.
+    * ``latency_bridge_s`` (0.3 s): an ECG monitor holds its phase just below 1 from the R peak until the
+      detector reports it (~0.2 s). Such a hold, starting above 0.9 of a cycle, is bridged (the own phase
+      continues the ramp at the last rate: Duindam & Sastry's linear ramp between QRS complexes) and judged when
+      the detection arrives: consistent within ``jump_tolerance``, the feed-forward goes on; a premature beat, or
+      no detection within the bridge (a late beat, a pause), is an event as before. Samples are not fitted
+      during a bridge.
+    * A component that starts moving (the respiratory phase from motion appears after 10-20 s) restarts the
+      fit: its samples so far were fitted at the wrong phase. A fit that is not finite is never warm-started.
     """
 
     _estimating = {"n_basis": 20, "basis": "cubic_bspline", "forgetting": 0.1, "window_s": None, "warmup_s": 4.5,
                    "refit_interval_s": 0.5, "lookahead_s": 0.0, "robust": True, "min_cycles": 2, "min_breaths": 1,
                    "holdback_s": 0.5, "trust_residual_m": 1e-3, "disagree_m": 1.5e-3, "blend_s": 1.0,
-                   "holdoff_s": 0.3, "hold_tolerance_s": 0.08, "jump_tolerance": 0.1}
+                   "holdoff_s": 0.3, "hold_tolerance_s": 0.08, "jump_tolerance": 0.1,
+                   "phase_track": True, "phase_pull_s": 0.3, "phase_match_s": 0.1, "phase_match_floor": 2e-3,
+                   "phase_match_max": 0.15, "latency_bridge_s": 0.3, "trust_ratio": 0.8}
 
     def reset(self, seed=None) -> None:
         super().reset(seed)
@@ -227,13 +278,16 @@ class _PredictingPolicy(HeartSyncPolicy):
         for h in PREDICTION_HORIZONS_MS:
             self._estimates[f"pred_pos_{h}ms"] = _NAN3
         p = self.params
-        self._monitors = [_PhaseMonitor(self.dt, p["hold_tolerance_s"], p["jump_tolerance"]) for _ in range(2)]
+        self._monitors = [_PhaseMonitor(self.dt, p["hold_tolerance_s"], p["jump_tolerance"], bridge_s=b)
+                          for b in (0.0, p["latency_bridge_s"])]
         self._held_back = deque()
         self._bad_until = -math.inf
         self._trusted = False
         self._weight = 0.0
         self._disagree = 0.0
         self._estimates["feedforward_weight"] = 0.0
+        self._own = [None, None]
+        self._fb_ms = None
 
     def _due(self) -> bool:
         p = self.params
@@ -266,8 +320,14 @@ class _PredictingPolicy(HeartSyncPolicy):
         if any(events):
             self._bad_until = self.t + p["holdoff_s"]
             self._trusted = False
-        valid = self.t >= self._bad_until and not any(m.held > 0 for m in self._monitors)
-        if valid:
+        if any(m.started for m in self._monitors):  # a new component: the samples so far have the wrong phases
+            self._restart_fit()
+        self._observe_feedback_error(obs)
+        valid = self.t >= self._bad_until and not any(m.held > 0 and not m.bridging for m in self._monitors)
+        phi_obs = (phi_d, phi_h)
+        if p["phase_track"]:
+            phi_d, phi_h = self._track(phi_obs, events)
+        if valid and not any(m.held > 0 for m in self._monitors):  # bridged phases are not fitted
             self._held_back.append((self.t, phi_d, phi_h, q_h, p_h))
         while self._held_back and self._held_back[0][0] <= self.t - p["holdback_s"]:
             self._add_sample(*self._held_back.popleft()[1:])
@@ -287,6 +347,8 @@ class _PredictingPolicy(HeartSyncPolicy):
             q, pp, tw, tw_dot = (np.broadcast_to(x, (s.size,) + np.shape(x)) for x in fb)
         for i, h in enumerate(PREDICTION_HORIZONS_MS):  # published while the fit is trusted
             self._estimates[f"pred_pos_{h}ms"] = pp[i + 1] if self._trusted else _NAN3
+        if p["phase_track"] and self._trusted and np.all(np.isfinite(pp)):
+            self._match(phi_d, phi_h, pp[1], p_h, phi_obs[1])
         # disagreement between the prediction for now and the measurement (low-passed over 0.05 s)
         err = float(np.linalg.norm(pp[1] - p_h))
         self._disagree += self.dt / (0.05 + self.dt) * (err - self._disagree)
@@ -304,6 +366,53 @@ class _PredictingPolicy(HeartSyncPolicy):
         q_b = se3.quat_normalize((1 - w) * q_fb + w * q0)
         return q_b, (1 - w) * p_fb + w * pp[0], (1 - w) * t_fb + w * tw[0], (1 - w) * a_fb + w * tw_dot[0]
 
+    def _restart_fit(self):
+        self._held_back.clear()
+        self._fit = None
+        self._clear_samples()
+
+    def _observe_feedback_error(self, obs):
+        """Running mean square (2 s) of the tracking error observed while the policy runs on feedback alone."""
+        if self._weight > 0:
+            return
+        e2 = float(np.sum(obs[self.layout["relative_position_error"]].astype(float) ** 2))
+        if self._fb_ms is None:
+            self._fb_ms = e2
+        self._fb_ms += self.dt / 2.0 * (e2 - self._fb_ms)
+
+    def _track(self, phi_obs, events):
+        p = self.params
+        out = []
+        for i, (m, phi, ev) in enumerate(zip(self._monitors, phi_obs, events)):
+            own = self._own[i]
+            if ev or own is None or not m.moved or m.rate is None or m.confirmed:
+                own = phi
+            else:
+                own = own + m.current_rate * self.dt
+                if m.held == 0:
+                    d = (phi - own + 0.5) % 1.0 - 0.5
+                    own += self.dt / p["phase_pull_s"] * d
+            self._own[i] = own
+            out.append(own % 1.0)
+        return out
+
+    def _match(self, phi_d, phi_h, p_pred, p_meas, phi_h_obs):
+        p = self.params
+        eps = 0.005
+        with np.errstate(invalid="ignore", divide="ignore"):
+            two = self._fit_positions(np.array([phi_d, phi_d]), np.array([phi_h - eps, phi_h + eps]))
+        g = (two[1] - two[0]) / (2 * eps)
+        if not np.all(np.isfinite(g)):
+            return
+        y = p_meas - p_pred
+        d = self.dt / p["phase_match_s"] * float(g @ y) / (float(g @ g) + p["phase_match_floor"] ** 2)
+        own = self._own[1] + float(np.clip(d, -0.01, 0.01))
+        off = (own - phi_h_obs + 0.5) % 1.0 - 0.5
+        lim = p["phase_match_max"]
+        if abs(off) > lim:
+            own -= off - math.copysign(lim, off)
+        self._own[1] = own
+
     def _trust_check(self) -> bool:
         """Enough cycles of each moving phase, and the held-back samples predicted within the threshold."""
         p = self.params
@@ -316,7 +425,10 @@ class _PredictingPolicy(HeartSyncPolicy):
         with np.errstate(invalid="ignore", divide="ignore"):
             res = np.linalg.norm(self._fit_positions(np.array(pd), np.array(ph)) - np.array(pos), axis=1)
         self._estimates["holdback_residual_m"] = float(np.sqrt(np.mean(res**2)))
-        return bool(self._estimates["holdback_residual_m"] < p["trust_residual_m"])  # False for NaN
+        limit = p["trust_residual_m"]
+        if self._fb_ms is not None and self.t >= p["warmup_s"]:
+            limit = min(limit, p["trust_ratio"] * math.sqrt(self._fb_ms))
+        return bool(self._estimates["holdback_residual_m"] < limit)  # False for NaN
 
 
 class DuindamSastryPolicy(_PredictingPolicy):
@@ -327,7 +439,8 @@ class DuindamSastryPolicy(_PredictingPolicy):
     ``refit_interval_s`` (0.5 s), ``n_iter`` (3 warm-started alternating least-squares iterations per refit; the
     first fit runs 30 from cold), ``lookahead_s`` (0), and the trust gate (``robust``, ``min_cycles``, ``min_breaths``,
     ``holdback_s``, ``trust_residual_m``, ``disagree_m``, ``blend_s``, ``holdoff_s``, ``hold_tolerance_s``,
-    ``jump_tolerance``; see ``_PredictingPolicy``; ``robust=False`` is the v0 reference). The estimator is updated with every sample (recursive sums)
+    ``jump_tolerance``, ``trust_ratio``, ``phase_track``, ``phase_pull_s``, ``phase_match_s``, ``phase_match_floor``,
+    ``phase_match_max``, ``latency_bridge_s``; see ``_PredictingPolicy``; ``robust=False`` is the v0 reference). The estimator is updated with every sample (recursive sums)
     and solved every ``refit_interval_s``. Phase rates are the observed phase slopes. The policy's default basis
     is ``cubic_bspline``, not the estimator's triangular default: triangular windows make the predicted
     acceleration zero between knots, which removes the acceleration feed-forward of Eq. 16.
@@ -345,9 +458,13 @@ class DuindamSastryPolicy(_PredictingPolicy):
     def _add_sample(self, phi_d, phi_h, q, p):
         self.estimator.update(self.t, phi_d, phi_h, q, p)
 
+    def _clear_samples(self):
+        self.estimator.reset()
+
     def _refit(self):
         # the first fit from the sums is cold (30 iterations), later ones warm-started
-        if self._fit is None:
+        # (a fit that is not finite, e.g. Q_d(0) unseen right after a component starts, is never warm-started)
+        if self._fit is None or not (np.all(np.isfinite(self._fit.a)) and np.all(np.isfinite(self._fit.b))):
             self._fit = self.estimator.solve(n_iter=30)
         else:
             self._fit = self.estimator.solve(warm_start=self._fit, n_iter=self.params["n_iter"])
@@ -393,6 +510,10 @@ class LinearSumPolicy(_PredictingPolicy):
 
     def _has_samples(self) -> bool:
         return bool(np.any(self._m))
+
+    def _clear_samples(self):
+        self._m[:] = 0.0
+        self._r[:] = 0.0
 
     def _fit_positions(self, phi_d, phi_h):
         n = self.basis.n
