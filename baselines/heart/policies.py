@@ -254,12 +254,14 @@ class _PredictingPolicy(HeartSyncPolicy):
       ``g = dp/dphi_h`` of the fit (``phase_match_s`` 0.1 s, floor 2 mm/cycle, at most ``phase_match_max`` =
       0.15 cycle from the observed phase). Phases estimated from motion err by ~0.04 cycle rms; the refinement
       is what lets the fit beat feedback on the phantom.
-    * ``latency_bridge_s`` (0.3 s): an ECG monitor holds its phase just below 1 from the R peak until the
+    * ``latency_bridge_s`` (0, off; 0.3 s bridges Pan-Tompkins' latency): an ECG monitor holds its phase just below 1 from the R peak until the
       detector reports it (~0.2 s). Such a hold, starting above 0.9 of a cycle, is bridged (the own phase
       continues the ramp at the last rate: Duindam & Sastry's linear ramp between QRS complexes) and judged when
       the detection arrives: consistent within ``jump_tolerance``, the feed-forward goes on; a premature beat, or
       no detection within the bridge (a late beat, a pause), is an event as before. Samples are not fitted
-      during a bridge.
+      during a bridge. Off by default: on the arrhythmic ECG of the heart-recordings reproduction (15 %
+      premature beats) the bridged feed-forward is trusted but loses to feedback (1.17 vs 1.14 mm rms), since
+      every premature beat resets the trust and the monitor's ramp uses the last RR, not the current one.
     * A component that starts moving (the respiratory phase from motion appears after 10-20 s) restarts the
       fit: its samples so far were fitted at the wrong phase. A fit that is not finite is never warm-started.
     """
@@ -269,7 +271,7 @@ class _PredictingPolicy(HeartSyncPolicy):
                    "holdback_s": 0.5, "trust_residual_m": 1e-3, "disagree_m": 1.5e-3, "blend_s": 1.0,
                    "holdoff_s": 0.3, "hold_tolerance_s": 0.08, "jump_tolerance": 0.1,
                    "phase_track": True, "phase_pull_s": 0.3, "phase_match_s": 0.1, "phase_match_floor": 2e-3,
-                   "phase_match_max": 0.15, "latency_bridge_s": 0.3, "trust_ratio": 0.8}
+                   "phase_match_max": 0.15, "latency_bridge_s": 0.0, "trust_ratio": 0.8}
 
     def reset(self, seed=None) -> None:
         super().reset(seed)
