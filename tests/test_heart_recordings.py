@@ -196,7 +196,8 @@ def test_monitor_latency_is_bridged_only_for_an_on_time_beat():
 
     def feed(phases, bridge_s=0.3):
         m = _PhaseMonitor(dt, 0.08, 0.1, bridge_s=bridge_s)
-        return m, [m.step(float(x)) for x in phases]
+        ev = [m.step(float(x)) for x in phases]
+        return m, ev[len(ramp):]  # the first motion of a phase is an event by design
 
     ramp = list(np.arange(0.0, 1.0, dt / rr))
     on_time = ramp + [1.0 - 1e-9] * int(lat / dt) + [(lat + dt) / rr + k * dt for k in range(20)]
@@ -208,6 +209,8 @@ def test_monitor_latency_is_bridged_only_for_an_on_time_beat():
     assert any(feed(late)[1])
     premature = ramp + ramp[:60] + [0.2 + k * dt for k in range(20)]
     assert any(feed(premature)[1])
+    wrong = ramp + ramp + [1.0 - 1e-9] * int(lat / dt) + [0.5 + k * dt for k in range(20)]
+    assert any(feed(wrong)[1])  # a detection that contradicts the bridged ramp
     mid_hold = ramp + ramp[:50] + [0.5] * 20 + [0.5 + k * dt for k in range(20)]
     assert any(feed(mid_hold)[1])
 
