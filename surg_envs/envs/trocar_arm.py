@@ -17,6 +17,7 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
+from surg_envs.envs import trocar_math as tm
 from surg_envs.envs.obs_layout import ObsBlock, symmetric
 from surg_envs.geometry import se3
 from surg_envs.models.trocar import HOME_TIP_ROTATION, SHAFT_LENGTH, TrocarPhysics
@@ -151,6 +152,7 @@ class TrocarArm:
         self._q_low = p.joint_range[:, 0] + JOINT_LIMIT_MARGIN
         self._q_high = p.joint_range[:, 1] - JOINT_LIMIT_MARGIN
         self.true_ft = np.zeros(6)
+        self.tool_weight = p.tool_mass * model.opt.gravity  # N, world frame
         self.lateral = 0.0
         self.saturated = False
         self.prev_action = np.zeros(6)
@@ -215,16 +217,20 @@ class TrocarArm:
             qdot = p.joint_velocity_for(a * self.twist_scale)
         else:
             qdot = a * limit
-        ratio = float((np.abs(qdot) / limit).max())
-        self.saturated = ratio > 1.0
-        p.set_joint_velocity_command(qdot / ratio if self.saturated else qdot)
+        cmd, saturated = tm.saturate_joint_velocity(qdot[None], limit)
+        self.saturated = bool(saturated[0])
+        p.set_joint_velocity_command(cmd[0])
 
     def measure(self) -> None:
         """Read the new physics state: ``J_N`` (for terminations and the next action) and the true wrench."""
         p = self.physics
         p.update_jacobian()
-        self.true_ft = p.ft_external(self.ft_gravity_compensation)
-        self.lateral = math.hypot(self.true_ft[0], self.true_ft[1])
+        self.true_ft = p.ft_external(False)
+        if self.ft_gravity_compensation:
+            d = p.data
+            tm.compensate_tool_weight(self.true_ft[None], d.site_xmat[p.ft_sid].reshape(1, 3, 3), self.tool_weight,
+                                      d.subtree_com[p.instrument_bid][None], d.site_xpos[p.ft_sid][None])
+        self.lateral = tm.lateral_force(self.true_ft)
 
     # ---------------------------------------------------------- observation
     def sensor_blocks(self) -> list[ObsBlock]:
@@ -251,24 +257,20 @@ class TrocarArm:
                          "wall lateral stiffness (privileged only)")]
 
     def write_sensor(self, obs: np.ndarray, slices: dict, rng: np.random.Generator) -> None:
-        reading = self.ft_sensor.measure(self.true_ft, rng)
-        obs[slices["ft_force"]] = reading[:3]
-        obs[slices["ft_torque"]] = reading[3:]
+        s = self.ft_sensor
+        normals = rng.standard_normal(6)[None] if s._noisy else None
+        tm.write_ft_reading(obs[None], slices, self.true_ft[None], s._episode_bias[None], s._std, s._noisy, normals)
 
     def write_kinematics(self, obs: np.ndarray, slices: dict, rng: np.random.Generator) -> None:
         p, d = self.physics, self.physics.data
-        obs[slices["joint_pos"]] = p.joint_positions()
-        obs[slices["joint_vel"]] = p.joint_velocities()
-        if self.joint_position_noise_std > 0:
-            obs[slices["joint_pos"]] += rng.normal(0.0, self.joint_position_noise_std, 6)
-        if self.joint_velocity_noise_std > 0:
-            obs[slices["joint_vel"]] += rng.normal(0.0, self.joint_velocity_noise_std, 6)
+        k = tm.noise_size(False, self.joint_position_noise_std, self.joint_velocity_noise_std)
         # legacy: world frame; random placement: the robot base frame (the base is translated, not rotated)
-        obs[slices["tip_pos"]] = d.site_xpos[p.tip_sid] if self.port_placement == "legacy" else \
+        tip = d.site_xpos[p.tip_sid] if self.port_placement == "legacy" else \
             d.site_xpos[p.tip_sid] - self.base_position
-        quat = self._quat
-        mujoco.mju_mat2Quat(quat, d.site_xmat[p.tip_sid])
-        obs[slices["tip_quat"]] = quat if quat[0] >= 0 else -quat
+        mujoco.mju_mat2Quat(self._quat, d.site_xmat[p.tip_sid])
+        tm.write_kinematic_blocks(obs[None], slices, p.joint_positions()[None], p.joint_velocities()[None],
+                                  self.joint_position_noise_std, self.joint_velocity_noise_std, tip[None],
+                                  self._quat[None], rng.standard_normal(k)[None] if k else None)
 
     def write_privileged(self, obs: np.ndarray, slices: dict) -> None:
         obs[slices["true_depth"]] = self.physics.depth
@@ -278,29 +280,27 @@ class TrocarArm:
     def termination_reason(self) -> str:
         """``trocar_closure``, ``lateral_force_limit``, ``joint_limit``, ``depth_limit``, ``singularity`` or ``""``."""
         p = self.physics
-        q = p.joint_positions()
-        if self.closure_limit is not None and not p.closure_error() <= self.closure_limit:
-            return "trocar_closure"
-        if self.lateral > self.hard_force_limit:
-            return "lateral_force_limit"
-        if (q < self._q_low).any() or (q > self._q_high).any():
-            return "joint_limit"
-        if not DEPTH_END[0] <= p.depth <= DEPTH_END[1]:
-            return "depth_limit"
-        if p.abs_det_jacobian < SINGULAR_FRACTION * self._home_det:
-            return "singularity"
-        return ""
+        code = tm.termination_codes(np.array([self.closure_error()]), self.closure_limit, np.array([self.lateral]),
+                                    self.hard_force_limit, p.joint_positions()[None], self._q_low, self._q_high,
+                                    np.array([p.depth]), DEPTH_END, np.array([p.abs_det_jacobian]),
+                                    SINGULAR_FRACTION * self._home_det)
+        return tm.TERMINATION_REASONS[code[0]]
+
+    def closure_error(self) -> float:
+        """The trocar closure error (m): incision point to shaft axis."""
+        p, d = self.physics, self.physics.data
+        return tm.closure_error(d.site_xpos[p.incision_sid], d.site_xpos[p.tip_sid], d.site_xmat[p.tip_sid][2::3])
 
     def reward_terms(self, a: np.ndarray) -> dict[str, float]:
         """``lateral_force = (|f_xy| / force_limit)^2`` (true, noise-free force) and ``action_rate`` = mean of
         ``(a_t - a_{t-1})^2`` over the arm's 6 action components; remembers ``a``."""
-        da = a - self.prev_action
+        lat, rate = tm.arm_reward_terms(np.array([self.lateral]), self.force_limit, a[None], self.prev_action[None])
         self.prev_action = a
-        return {"lateral_force": (self.lateral / self.force_limit) ** 2, "action_rate": float(da @ da) / 6.0}
+        return {"lateral_force": float(lat[0]), "action_rate": float(rate[0])}
 
     def cost(self) -> float:
         """The safety cost: 1.0 when the lateral force is above ``force_limit``, else 0.0."""
-        return 1.0 if self.lateral > self.force_limit else 0.0
+        return float(tm.safety_cost(np.array([self.lateral]), self.force_limit)[0])
 
     def info(self) -> dict:
         p = self.physics
@@ -310,7 +310,7 @@ class TrocarArm:
             "true_depth_m": p.depth,
             "wall_stiffness_N_m": p.stiffness,
             "incision_displacement_m": p.incision_displacement(),
-            "closure_error_m": p.closure_error(),
+            "closure_error_m": self.closure_error(),
             "joint_velocity_saturated": self.saturated,
         }
 

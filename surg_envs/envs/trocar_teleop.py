@@ -7,6 +7,7 @@ import math
 import numpy as np
 from gymnasium import spaces
 
+from surg_envs.envs import trocar_math as tm
 from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.envs.obs_layout import ObsLayout, symmetric
 from surg_envs.envs.trocar_arm import (
@@ -275,8 +276,8 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         return self.arm.termination_reason()
 
     def _reward_terms(self, info: dict, terminated: bool) -> dict[str, float]:
-        e = (self._achieved - self._w_active) * self._inv_tracking_scale
-        return {"alive": 1.0, "tracking": float(e @ e) * 0.25, **self.arm.reward_terms(self._action)}
+        tracking = tm.tracking_term(self._achieved[None], self._w_active[None], self._inv_tracking_scale)
+        return {"alive": 1.0, "tracking": float(tracking[0]), **self.arm.reward_terms(self._action)}
 
     def _episode_succeeded(self, info: dict, reason: str) -> bool:
         return reason == "horizon" and self._success

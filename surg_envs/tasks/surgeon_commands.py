@@ -43,13 +43,22 @@ class SurgeonCommand:
             self._weight = w / np.abs(w).sum(axis=1, keepdims=True)
 
     def at(self, t: float) -> np.ndarray:
-        a = self.amplitude
-        if self.profile == "square":
-            u = np.mod(t / self.period - _QUARTER_DELAY, 1.0)
-            return np.where((u < 0.25) | (u >= 0.75), a, -a)
-        if self.profile == "sine":
-            return a * np.cos(2.0 * np.pi * t / self.period + 2.0 * np.pi * _QUARTER_DELAY)
-        if self.profile == "smooth_random":
-            s = np.sin(2.0 * np.pi * self._freq * t + self._phase)
-            return a * (self._weight * s).sum(axis=1)
-        return np.zeros(4)
+        return command_values(self.profile, self.amplitude, self.period, np.array([t]), self._freq[None],
+                              self._phase[None], self._weight[None])[0]
+
+
+def command_values(profile: str, amplitude: np.ndarray, period: float, t: np.ndarray, freq: np.ndarray,
+                   phase: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """``W*(t)`` ``(N, 4)`` for a batch of envs at times ``t`` ``(N,)`` (s), with the per-env ``smooth_random``
+    frequencies, phases and weights ``(N, 4, 3)`` (unused by the other profiles)."""
+    a = amplitude
+    t = t[:, None]
+    if profile == "square":
+        u = np.mod(t / period - _QUARTER_DELAY, 1.0)
+        return np.where((u < 0.25) | (u >= 0.75), a, -a)
+    if profile == "sine":
+        return a * np.cos(2.0 * np.pi * t / period + 2.0 * np.pi * _QUARTER_DELAY)
+    if profile == "smooth_random":
+        s = np.sin(2.0 * np.pi * freq * t[:, :, None] + phase)
+        return a * (weight * s).sum(axis=2)
+    return np.zeros((len(t), 4))
