@@ -77,7 +77,7 @@ class MujocoTaskEnv(gym.Env):
         self.control_dt = self.n_substeps * physics_dt
         self.width = int(check_number("width", width, 16, 4096))
         self.height = int(check_number("height", height, 16, 4096))
-        self.model = load_model(xml_name)
+        self.model = self._load_model(xml_name)
         self.model.opt.timestep = physics_dt
         self.model.vis.global_.offwidth = max(self.width, int(self.model.vis.global_.offwidth))
         self.model.vis.global_.offheight = max(self.height, int(self.model.vis.global_.offheight))
@@ -92,6 +92,10 @@ class MujocoTaskEnv(gym.Env):
         self._n_clipped = 0
         self._last_obs = None
         self._last_info: dict = {}
+
+    def _load_model(self, xml_name: str) -> mujoco.MjModel:
+        """Compile the scene (the native vector envs override this to add read-out sensors)."""
+        return load_model(xml_name)
 
     # ------------------------------------------------------------ the contract
     def policy_params(self) -> dict:

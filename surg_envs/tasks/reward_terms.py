@@ -27,4 +27,8 @@ class RewardTerms:
         return dict.fromkeys(self.weights, 0.0)
 
     def combine(self, terms: Mapping[str, float]) -> float:
-        return float(sum(self.weights[k] * terms[k] for k in self.weights))
+        return float(self.combine_batch(terms))
+
+    def combine_batch(self, terms: Mapping):
+        """The weighted sum of terms that may be arrays (one entry per env of a batch)."""
+        return sum(self.weights[k] * terms[k] for k in self.weights)

@@ -1,0 +1,376 @@
+"""Native vector env of SurgEnvs/TrocarTeleop-v0/-v1: N envs, one ``mujoco.rollout`` call per control step.
+
+The step is batched end to end: the tip-twist action mapping (Eq. 4's ``J_N^{-1}``, one batched LAPACK solve),
+the physics (:class:`~surg_envs.vector.batch_physics.BatchPhysics`), the F/T wrench with the tool-weight tare, the
+Jacobian for the next action, the observation, the terminations, the reward terms and ``info``, all with the
+batched functions the single env also calls (``surg_envs/envs/trocar_math.py``). The only per-env Python in a step
+is one ``standard_normal`` draw per env from that env's own generator (per-env seeding: env ``i`` draws exactly
+the numbers the single env seeded alike would draw).
+
+Resets reuse the single env's own code: a template :class:`TrocarTeleopEnv` (built with the same kwargs, so it
+also validates them and raises the same errors) runs the episode draw, the inverse kinematics and the settle for
+the env being reset with that env's generator; its state, model parameters and per-episode draws are then copied
+into the batch arrays. Resets are rare (one per episode), steps are not.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from surg_envs.envs import trocar_math as tm
+from surg_envs.envs.mujoco_env import load_model
+from surg_envs.envs.trocar_arm import DEPTH_END, SINGULAR_FRACTION
+from surg_envs.envs.trocar_teleop import TrocarTeleopEnv
+from surg_envs.models.trocar import ARM_JOINTS
+from surg_envs.tasks.surgeon_commands import command_values
+from surg_envs.validation import check_action, check_choice, check_number
+from surg_envs.vector.batch_info import BatchInfo
+from surg_envs.vector.batch_physics import BatchPhysics, add_readout_sensors, readout_name, sensor_slice
+
+#: model fields an episode's reset changes (wall stiffness and damping, trocar friction, robot base position)
+EPISODE_MODEL_FIELDS = ("body_pos", "jnt_stiffness", "dof_damping", "dof_frictionloss")
+_SITE_READOUTS = [("site", "tool_tip", k) for k in ("pos", "xaxis", "yaxis", "zaxis", "linvel", "angvel")] + \
+    [("site", "incision", "pos")] + [("site", "ft_site", k) for k in ("pos", "xaxis", "yaxis", "zaxis")] + \
+    [("body", "instrument", "com")]
+
+
+def _arm_bodies(model: mujoco.MjModel) -> list[str]:
+    return [model.body(model.joint(j).bodyid[0]).name for j in ARM_JOINTS]
+
+
+class _TemplateTrocarTeleop(TrocarTeleopEnv):
+    """The single env, compiled with the read-out sensors the batch needs (they do not act on the dynamics)."""
+
+    def _load_model(self, xml_name: str) -> mujoco.MjModel:
+        bodies = _arm_bodies(load_model(xml_name))
+        path = resources.files("surg_envs.models") / "assets" / xml_name
+        with resources.as_file(path) as p:
+            spec = mujoco.MjSpec.from_file(str(p))
+        add_readout_sensors(spec, _SITE_READOUTS + [("xbody", b, k) for b in bodies
+                                                    for k in ("pos", "xaxis", "yaxis", "zaxis")])
+        return spec.compile()
+
+
+class TrocarTeleopVectorEnv(VectorEnv):
+    """``num_envs`` TrocarTeleop envs stepped together (``gymnasium.make_vec(id, num_envs=N,
+    vectorization_mode="vector_entry_point")``).
+
+    Same semantics as ``SyncVectorEnv`` over the single env: Gymnasium 1.x autoreset (``autoreset_mode``
+    ``"next_step"``, the default, or ``"same_step"`` with ``info["final_obs"]``/``info["final_info"]``), ``info``
+    batched with ``_key`` masks, env ``i`` seeded with ``seed + i`` (or ``seed[i]``), identical trajectories to the
+    single env for the same seeds (to ~1e-13: the rollout's solver warm start, ``J_N``'s solve and the hypotenuse
+    differ from the single env's in the last bits), the same bad-input errors. ``reset(options=...)`` takes the
+    single env's options (applied to every env reset) and Gymnasium's ``reset_mask``.
+
+    Args: ``num_envs``, ``nthread`` (threads of the rollout pool; default ``min(cpu_count, num_envs)``),
+    ``autoreset_mode``, and the single env's kwargs. Rendering is not supported (use
+    ``vectorization_mode="sync"``).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, *, nthread: int | None = None, autoreset_mode="next_step",
+                 render_mode: str | None = None, **kwargs):
+        self.num_envs = int(check_number("num_envs", num_envs, 1, 1e5))
+        if render_mode is not None:
+            raise ValueError(f"render_mode must be None for the native vector env (got {render_mode!r}); use "
+                             "vectorization_mode='sync' to render")
+        modes = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP}
+        mode = {v: k for k, v in modes.items()}.get(autoreset_mode, autoreset_mode)
+        self.autoreset_mode = modes[check_choice("autoreset_mode", mode, tuple(modes))]
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        if nthread is not None:
+            nthread = int(check_number("nthread", nthread, 0, 1024))
+        self.template = t = _TemplateTrocarTeleop(**kwargs)
+        self.render_mode = None
+        self.spec = None
+        arm = t.arm
+        self.single_observation_space = t.observation_space
+        self.single_action_space = t.action_space
+        self.observation_space = batch_space(t.observation_space, self.num_envs)
+        self.action_space = batch_space(t.action_space, self.num_envs)
+        self.physics = BatchPhysics(t.model, self.num_envs, t.n_substeps, nthread)
+        m = t.model
+        n = self.num_envs
+        self._sl = {name: sensor_slice(m, readout_name(o, k)) for _, o, k in _SITE_READOUTS
+                    for name in [f"{o}_{k}"]}
+        self._sl["ft_force"] = sensor_slice(m, "ft_force")
+        self._sl["ft_torque"] = sensor_slice(m, "ft_torque")
+        bodies = _arm_bodies(m)
+        self._body_sl = [[sensor_slice(m, readout_name(b, k)) for k in ("pos", "xaxis", "yaxis", "zaxis")]
+                         for b in bodies]
+        jids = [m.joint(j).id for j in ARM_JOINTS]
+        self._jnt_pos = m.jnt_pos[jids].copy()  # (6, 3) in the body frames
+        self._jnt_axis = m.jnt_axis[jids].copy()
+        p = arm.physics
+        self._arm_qadr, self._arm_dadr = p.arm_qadr, p.arm_dadr
+        self._wall_qadr, self._depth_qadr = p.wall_qadr, p.depth_qadr
+        self._limit = p.joint_velocity_limit
+        self._min_det = SINGULAR_FRACTION * arm._home_det
+        self._k_noise = tm.noise_size(arm.ft_sensor._noisy, arm.joint_position_noise_std,
+                                      arm.joint_velocity_noise_std)
+        self._tip_world = arm.port_placement == "legacy"
+        # per-env episode arrays
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self.base_position = np.tile(arm.base_position, (n, 1))
+        self.ft_bias = np.zeros((n, 6))
+        self._freq, self._phase, self._weight = np.zeros((n, 4, 3)), np.zeros((n, 4, 3)), np.zeros((n, 4, 3))
+        self.stiffness = np.zeros(n)
+        self.true_ft = np.zeros((n, 6))
+        self.lateral = np.zeros(n)
+        self.jacobian = np.tile(np.eye(6), (n, 1, 1))
+        self.abs_det = np.ones(n)
+        self.closure = np.zeros(n)
+        self.achieved = np.zeros((n, 4))
+        self.w_star = np.zeros((n, 4))
+        self.w_active = np.zeros((n, 4))
+        self.prev_action = np.zeros((n, 6))
+        self.success = np.ones(n, dtype=bool)
+        self.n_clipped = np.zeros(n, dtype=np.int64)
+        self._needs_reset = np.zeros(n, dtype=bool)
+        self._obs = np.zeros((n, t.layout.size), dtype=np.float32)
+        self._info: BatchInfo | None = None
+        self._weights = t.rewards.weights
+
+    # ------------------------------------------------------------- helpers
+    def policy_params(self) -> dict:
+        """The single env's ``policy_params()`` (the same for every env of the batch)."""
+        return self.template.policy_params()
+
+    def _rng(self, i: int) -> np.random.Generator:
+        if self._rngs[i] is None:
+            self._rngs[i], _ = seeding.np_random(None)
+        return self._rngs[i]
+
+    def _reset_one(self, i: int, options: dict) -> tuple[np.ndarray, dict]:
+        """Reset env ``i`` with the single env's code (template) and env ``i``'s generator; load the batch rows."""
+        t = self.template
+        t._np_random = self._rng(i)
+        t._achieved = self.achieved[i].copy()  # the single env's reset info reports the last achieved command
+        obs, info = t.reset(options=options)
+        ph = self.physics
+        mi = ph.models[i]
+        for f in EPISODE_MODEL_FIELDS:
+            getattr(mi, f)[:] = getattr(t.model, f)
+        ph.load(i, t.data)
+        arm = t.arm
+        self.base_position[i] = arm.base_position
+        self.ft_bias[i] = arm.ft_sensor._episode_bias
+        c = t.command
+        self._freq[i], self._phase[i], self._weight[i] = c._freq, c._phase, c._weight
+        self.stiffness[i] = arm.physics.stiffness
+        self.w_star[i] = t._w_star
+        self.w_active[i] = t._w_active
+        self.prev_action[i] = 0.0
+        self.success[i] = True
+        self.n_clipped[i] = 0
+        self._measure(np.array([i]))
+        self._obs[i] = obs
+        if self._info is None:
+            self._info = BatchInfo(self.num_envs, info)
+        self._info.set_row(i, info)
+        return obs, info
+
+    def _measure(self, idx: np.ndarray) -> None:
+        """Read the last substep's sensors of envs ``idx``: the tared wrench, ``J_N``, the tip twist, the closure."""
+        sd = self.physics.sensordata[idx]
+        s = self._sl
+        tip = sd[:, s["tool_tip_pos"]]
+        rot = np.stack([sd[:, s["tool_tip_xaxis"]], sd[:, s["tool_tip_yaxis"]], sd[:, s["tool_tip_zaxis"]]], axis=2)
+        wrench = -np.concatenate([sd[:, s["ft_force"]], sd[:, s["ft_torque"]]], axis=1)
+        arm = self.template.arm
+        if arm.ft_gravity_compensation:
+            ft_rot = np.stack([sd[:, s["ft_site_xaxis"]], sd[:, s["ft_site_yaxis"]], sd[:, s["ft_site_zaxis"]]],
+                              axis=2)
+            tm.compensate_tool_weight(wrench, ft_rot, arm.tool_weight, sd[:, s["instrument_com"]],
+                                      sd[:, s["ft_site_pos"]])
+        self.true_ft[idx] = wrench
+        self.lateral[idx] = tm.lateral_force(wrench)
+        anchors = np.empty((len(idx), 6, 3))
+        axes = np.empty((len(idx), 6, 3))
+        for j, (ps, xs, ys, zs) in enumerate(self._body_sl):
+            brot = np.stack([sd[:, xs], sd[:, ys], sd[:, zs]], axis=2)
+            anchors[:, j] = sd[:, ps] + brot @ self._jnt_pos[j]
+            axes[:, j] = brot @ self._jnt_axis[j]
+        jac = tm.natural_jacobian(tip, rot, anchors, axes)
+        self.jacobian[idx] = jac
+        self.abs_det[idx] = np.abs(np.linalg.det(jac))
+        self.achieved[idx, 0] = sd[:, s["tool_tip_linvel"]][:, 2]
+        self.achieved[idx, 1:] = sd[:, s["tool_tip_angvel"]]
+        self.closure[idx] = tm.closure_error(sd[:, s["incision_pos"]], tip, rot[:, :, 2])
+        self._tip = (tip, rot)
+
+    def _observe(self, idx: np.ndarray) -> np.ndarray:
+        """Fresh observations of envs ``idx`` (float32, clipped to the space), drawing their noise."""
+        t = self.template
+        arm = t.arm
+        lay = t.layout
+        sl = lay.slices
+        n = len(idx)
+        k = self._k_noise
+        normals = np.stack([self._rngs[i].standard_normal(k) for i in idx]) if k else np.zeros((n, 0))
+        obs = np.empty((n, lay.size), dtype=np.float32)
+        s = arm.ft_sensor
+        tm.write_ft_reading(obs, sl, self.true_ft[idx], self.ft_bias[idx], s._std, s._noisy, normals[:, :6])
+        obs[:, sl["command"]] = self.w_star[idx]
+        tip, rot = self._tip
+        st = self.physics.state[idx]
+        q = st[:, 1 + self._arm_qadr]
+        qdot = st[:, 1 + self.physics.nq + self._arm_dadr]
+        tip_pos = tip if self._tip_world else tip - self.base_position[idx]
+        tm.write_kinematic_blocks(obs, sl, q, qdot, arm.joint_position_noise_std, arm.joint_velocity_noise_std,
+                                  tip_pos, tm.mat2quat(rot.reshape(n, 9)), normals[:, 6 if s._noisy else 0:])
+        if t.privileged:
+            obs[:, sl["true_depth"]] = st[:, 1 + self._depth_qadr][:, None]
+            obs[:, sl["true_stiffness"]] = self.stiffness[idx][:, None]
+        np.clip(obs, lay.low, lay.high, out=obs)
+        return obs
+
+    # ---------------------------------------------------------------- API
+    def reset(self, *, seed=None, options: dict | None = None):
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        n = self.num_envs
+        if seed is not None:
+            seeds = [seed + i for i in range(n)] if isinstance(seed, (int, np.integer)) else list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed must be an int or a list of {n} ints, got {seed!r}")
+            for i, s in enumerate(seeds):
+                if s is not None and (mask is None or mask[i]):
+                    self._rngs[i], _ = seeding.np_random(int(s))
+        rows = range(n) if mask is None else np.flatnonzero(np.asarray(mask, dtype=bool))
+        for i in rows:
+            self._reset_one(i, options)
+            self._needs_reset[i] = False
+        return self._obs.copy(), self._info.as_dict()
+
+    def step(self, actions):
+        if self._info is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        n = self.num_envs
+        t = self.template
+        a = check_action(actions, self.action_space.shape)
+        clipped = np.clip(a, -1.0, 1.0)
+        self.n_clipped += (clipped != a).any(axis=1)
+        reward = np.zeros(n)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        pending = np.flatnonzero(self._needs_reset)
+        for i in pending:
+            self._reset_one(int(i), {})
+        self._needs_reset[:] = False
+        act = np.flatnonzero(~np.isin(np.arange(n), pending)) if len(pending) else np.arange(n)
+        info = self._info.arrays
+        if len(act):
+            self._step_rows(act, clipped[act], reward, terminated, truncated, info)
+        obs_out = self._obs.copy()
+        out_info = self._info.as_dict()
+        ended = terminated | truncated
+        if ended.any():
+            if self.autoreset_mode == AutoresetMode.SAME_STEP:
+                final_obs = np.full(n, None, dtype=object)
+                for i in np.flatnonzero(ended):
+                    final_obs[i] = obs_out[i]
+                final_info = self._info.as_dict(ended)
+                for i in np.flatnonzero(ended):
+                    self._reset_one(int(i), {})
+                obs_out = self._obs.copy()
+                out_info = self._info.as_dict()
+                out_info.update(final_obs=final_obs, _final_obs=ended.copy(), final_info=final_info,
+                                _final_info=ended.copy())
+            else:
+                self._needs_reset = ended
+        return obs_out, reward, terminated, truncated, out_info
+
+    def _step_rows(self, idx, a, reward, terminated, truncated, info) -> None:
+        t = self.template
+        arm = t.arm
+        ph = self.physics
+        if arm.action_mode == "tip_twist":
+            twist = a * arm.twist_scale
+            try:
+                qdot = tm.solve_tip_twist(self.jacobian[idx], twist)
+            except np.linalg.LinAlgError:  # an exactly singular J_N (the episode ends there anyway)
+                qdot = (np.linalg.pinv(self.jacobian[idx]) @ twist[:, :, None])[:, :, 0]
+        else:
+            qdot = a * self._limit
+        cmd, saturated = tm.saturate_joint_velocity(qdot, self._limit)
+        ph.ctrl[np.ix_(idx, arm.physics.arm_act)] = cmd
+        self.w_active[idx] = self.w_star[idx]
+        stable = ph.step(idx)
+        bad = idx[~stable]
+        good = idx[stable]
+        if len(bad):
+            self._unstable_rows(bad, truncated, info)
+        if not len(good):
+            return
+        a = a[stable]
+        self._measure(good)
+        cost = tm.safety_cost(self.lateral[good], arm.force_limit)
+        self.success[good] &= cost == 0.0
+        time = ph.time[good]
+        self.w_star[good] = command_values(t.command.profile, t.command.amplitude, t.command.period, time,
+                                           self._freq[good], self._phase[good], self._weight[good])
+        self._obs[good] = self._observe(good)
+        st = ph.state[good]
+        depth = st[:, 1 + self._depth_qadr]
+        q = st[:, 1 + self._arm_qadr]
+        code = tm.termination_codes(self.closure[good], arm.closure_limit, self.lateral[good], arm.hard_force_limit,
+                                    q, arm._q_low, arm._q_high, depth, DEPTH_END, self.abs_det[good], self._min_det)
+        term = code > 0
+        lat, rate = tm.arm_reward_terms(self.lateral[good], arm.force_limit, a, self.prev_action[good])
+        self.prev_action[good] = a
+        terms = {"alive": np.ones(len(good)), "tracking": tm.tracking_term(self.achieved[good], self.w_active[good],
+                                                                         t._inv_tracking_scale),
+                 "lateral_force": lat, "action_rate": rate}
+        reward[good] = t.rewards.combine_batch(terms)
+        horizon = (time >= t.horizon_s - 1e-9) & ~term
+        reasons = np.asarray(tm.TERMINATION_REASONS, dtype=object)[code]
+        reasons[horizon] = "horizon"
+        terminated[good] = term
+        truncated[good] = horizon
+        # info rows
+        info["lateral_force_N"][good] = self.lateral[good]
+        info["lateral_force_vec_N"][good] = self.true_ft[good, :2]
+        info["true_depth_m"][good] = depth
+        info["wall_stiffness_N_m"][good] = self.stiffness[good]
+        info["incision_displacement_m"][good] = st[:, 1 + self._wall_qadr]
+        info["closure_error_m"][good] = self.closure[good]
+        info["joint_velocity_saturated"][good] = saturated[stable]
+        info["command"][good] = self.w_star[good]
+        info["achieved_command"][good] = self.achieved[good]
+        info["executed_command"][good] = self.w_active[good]
+        info["cost"][good] = cost
+        info["success"][good] = self.success[good]
+        info["sim_unstable"][good] = False
+        info["time_s"][good] = time
+        for k, v in terms.items():
+            info["reward_terms"][k][good] = v
+        info["termination_reason"][good] = reasons
+        info["n_clipped_actions"][good] = self.n_clipped[good]
+        info["is_success"][good] = horizon & self.success[good]
+
+    def _unstable_rows(self, rows, truncated, info) -> None:
+        """The physics of envs ``rows`` blew up: last valid observation, reward 0, truncated, flagged (as the
+        single env's ``_unstable_step``); the envs reset on the next step."""
+        truncated[rows] = True
+        info["sim_unstable"][rows] = True
+        info["termination_reason"][rows] = "sim_unstable"
+        for v in info["reward_terms"].values():
+            v[rows] = 0.0
+        info["n_clipped_actions"][rows] = self.n_clipped[rows]
+        info["is_success"][rows] = False
+        info["success"][rows] = self.success[rows]
+        info["executed_command"][rows] = self.w_active[rows]
+
+    def close(self, **kwargs):
+        self.physics.close()
+        self.template.close()
+        super().close(**kwargs)
