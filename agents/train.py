@@ -36,13 +36,26 @@ def _versions() -> dict:
     return {"versions": package_versions(), "machine": machine_info()}
 
 
-def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path):
+VEC_KINDS = ("dummy", "subproc", "native")
+
+
+def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path, vec: str = "dummy"):
+    """SB3's ``DummyVecEnv`` or ``SubprocVecEnv`` of Monitor-wrapped envs, or (``native``) the env's native vector
+    env through :class:`agents.vec_adapter.NativeVecEnv` with a ``VecMonitor``."""
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv, VecMonitor
 
     import surg_envs  # noqa: F401  (registers the ids)
 
+    if vec not in VEC_KINDS:
+        raise ValueError(f"vec must be one of {list(VEC_KINDS)}, got {vec!r}")
     monitor_dir.mkdir(parents=True, exist_ok=True)
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs), monitor_dir=str(monitor_dir))
+    if vec == "native":
+        from agents.vec_adapter import make_native_vec_env
+
+        return VecMonitor(make_native_vec_env(env_id, n_envs, seed, env_kwargs), str(monitor_dir / "native"))
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs), monitor_dir=str(monitor_dir),
+                        vec_env_cls=SubprocVecEnv if vec == "subproc" else None)
 
 
 def _learning_rate(value):
@@ -121,12 +134,13 @@ def read_run(run_dir: str | Path) -> dict:
 def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, timesteps: int | None = None,
           n_envs: int | None = None, out: str | None = None, resume: str | None = None, overwrite: bool = False,
           env_kwargs: dict | None = None, checkpoint_freq: int | None = None, progress: bool = True,
-          tensorboard: bool = True, device: str | None = None) -> dict:
+          tensorboard: bool = True, device: str | None = None, vec: str | None = None) -> dict:
     """Train (or resume) and return the run's ``run.json`` content.
 
     ``device``: ``auto``, ``cpu`` or ``cuda`` (None: the config's ``device:``, else ``auto``); the one used is
     recorded in ``run.json``. On-policy algorithms train whole rollouts (``n_steps`` x ``n_envs``), so
-    ``timesteps_done`` may exceed the target; ``run.json`` and the returned record hold the steps trained."""
+    ``timesteps_done`` may exceed the target; ``run.json`` and the returned record hold the steps trained.
+    ``vec``: ``dummy`` (default), ``subproc`` or ``native`` (the env's native vector env, :mod:`agents.vec_adapter`)."""
     import torch
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.vec_env import VecNormalize
@@ -146,6 +160,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
         saved = yaml.safe_load((run_dir / "config.yml").read_text())
         hp, source = dict(saved["hyperparameters"]), saved["source_config"]
         env_kwargs = saved["env_kwargs"]
+        vec = vec or saved.get("vec", "dummy")
         seed = saved["seed"]
         target = int(timesteps or previous["target_timesteps"])
     else:
@@ -174,7 +189,8 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
     policy_kwargs = parse_policy_kwargs(work.pop("policy_kwargs", None))
     device = resolve_device(device or work.pop("device", None) or "auto")
     work.pop("device", None)
-    venv = _make_venv(env_id, workers, seed, env_kwargs, run_dir / "monitor")
+    vec = vec or "dummy"
+    venv = _make_venv(env_id, workers, seed, env_kwargs, run_dir / "monitor", vec)
     action_noise = _action_noise(work, venv)
     if "learning_rate" in work:
         work["learning_rate"] = _learning_rate(work["learning_rate"])
@@ -203,7 +219,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
                     policy_kwargs=policy_kwargs or None, **kwargs)
     with open(run_dir / "config.yml", "w") as fh:
         yaml.safe_dump({"env_id": env_id, "algo": algo, "seed": seed, "timesteps": target, "env_kwargs": env_kwargs,
-                        "hyperparameters": used, "source_config": source}, fh, sort_keys=False)
+                        "hyperparameters": used, "source_config": source, "vec": vec}, fh, sort_keys=False)
     info = {"env_id": env_id, "algo": algo, "seed": seed, "target_timesteps": target, "status": "running",
             "timesteps_done": int(model.num_timesteps), "device": device, **_versions()}
     (run_dir / "run.json").write_text(json.dumps(info, indent=2))
@@ -225,7 +241,10 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
     venv.close()
     info.update(status="done", timesteps_done=int(model.num_timesteps),
                 wall_time_s=wall + (previous or {}).get("wall_time_s", 0.0),
-                steps_per_s=(int(model.num_timesteps) - start_steps) / max(wall, 1e-9))
+                steps_per_s=(int(model.num_timesteps) - start_steps) / max(wall, 1e-9), vec=vec)
+    native = getattr(venv, "venv", None)
+    if hasattr(native, "env_time_s"):
+        info["env_time_s"] = native.env_time_s  # wall time inside the native vector env (the rest is SB3's)
     (run_dir / "run.json").write_text(json.dumps(info, indent=2))
     return info | {"run_dir": str(run_dir)}
 

@@ -36,6 +36,8 @@ class EnvEntry:
         policies: reference policy name -> env kwargs it needs (empty mapping: none). The env-agnostic
             ``zero`` and ``random`` policies support every env and are not listed.
         reference_policy: the paper's controller, the row RL agents are compared with.
+        vector_entry_point: ``module:Class`` of the env's vector env for ``gymnasium.make_vec(id, num_envs=N,
+            vectorization_mode="vector_entry_point")`` (``surg_envs/vector/``), or None.
     """
 
     id: str
@@ -46,6 +48,7 @@ class EnvEntry:
     key_metrics: tuple[str, ...] = ("episode_return", "episode_length")
     policies: Mapping[str, Mapping] = field(default_factory=lambda: _NONE)
     reference_policy: str | None = None
+    vector_entry_point: str | None = None
 
 
 _TROCAR_POLICIES = MappingProxyType({"hybrid_constant": _NONE, "hybrid_ls": _NONE, "hybrid_adaptive": _NONE})
@@ -76,6 +79,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_TROCAR_METRICS,
         policies=_TROCAR_POLICIES,
         reference_policy="hybrid_ls",
+        vector_entry_point="surg_envs.vector.trocar:TrocarTeleopVectorEnv",
     ),
     EnvEntry(
         id=f"{NAMESPACE}/TrocarTeleop-v1",
@@ -86,6 +90,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_TROCAR_METRICS,
         policies=_TROCAR_POLICIES,
         reference_policy="hybrid_ls",
+        vector_entry_point="surg_envs.vector.trocar:TrocarTeleopVectorEnv",
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v0",
@@ -96,6 +101,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
+        vector_entry_point="surg_envs.vector.fallback:BeatingHeartSyncVectorEnv",
     ),
     EnvEntry(
         id=f"{NAMESPACE}/CleaningSuction-v0",
@@ -126,7 +132,8 @@ def register_all() -> None:
     """Register every env in :data:`ENVS` (idempotent)."""
     for entry in ENVS:
         if entry.id not in gym.registry:
-            gym.register(id=entry.id, entry_point=entry.entry_point, kwargs=dict(entry.kwargs))
+            gym.register(id=entry.id, entry_point=entry.entry_point, kwargs=dict(entry.kwargs),
+                         vector_entry_point=entry.vector_entry_point)
 
 
 def env_ids() -> list[str]:

@@ -32,7 +32,7 @@ FLOORS = (
     ("surg_envs.registration", 0), ("surg_envs.configs", 0),
     ("surg_envs.models", 1), ("surg_envs.sensors", 1), ("surg_envs.physiology", 1), ("surg_envs.tasks", 1),
     ("surg_envs.metrics", 2), ("surg_envs.evaluation", 2),
-    ("surg_envs.envs", 3), ("baselines", 3),
+    ("surg_envs.envs", 3), ("baselines", 3), ("surg_envs.vector", 3),
     ("agents", 4),
     ("surg_envs.app", 5),
 )

@@ -228,7 +228,7 @@ def cmd_train(args) -> int:
         info = train(args.env, args.algo, config=args.config, seed=args.seed, timesteps=args.timesteps,
                      n_envs=args.n_envs, out=args.out, resume=args.resume, overwrite=args.overwrite,
                      env_kwargs=parse_json_arg("--env-kwargs", args.env_kwargs), progress=not args.quiet,
-                     device=args.device)
+                     device=args.device, vec=args.vec)
     except ValueError as e:
         raise CLIError(str(e)) from None
     extra = ""
@@ -467,6 +467,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", default=None, metavar="DIR", help="continue an interrupted run")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
     p.add_argument("--env-kwargs", default=None, help="JSON object of gymnasium.make kwargs")
+    p.add_argument("--vec", choices=("dummy", "subproc", "native"), default=None,
+                   help="vector env: SB3 DummyVecEnv (default), SubprocVecEnv, or the env's native vector env")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"),
                    help="torch device (default: the config's device:, else auto = cuda if available)")

@@ -75,6 +75,7 @@ class TrocarTeleopVectorEnv(VectorEnv):
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+    native = True
 
     def __init__(self, num_envs: int = 1, *, nthread: int | None = None, autoreset_mode="next_step",
                  render_mode: str | None = None, **kwargs):

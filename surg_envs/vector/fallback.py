@@ -1,0 +1,41 @@
+"""Vector entry points that are not native yet: N single envs stepped one after another in this process
+(Gymnasium's ``SyncVectorEnv``), so ``make_vec(..., vectorization_mode="vector_entry_point")`` works for every id
+with the same autoreset, ``info`` and seeding conventions as the native ones, without their speed.
+
+SurgEnvs/BeatingHeart-v0 uses this fallback: its heart signals (ECG, ventilator, motion model) are per-env Python
+objects whose batching is still to do (see the README's "Native vector envs" section).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+from surg_envs.registration import load_object
+from surg_envs.validation import check_choice, check_number
+
+_MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP}
+
+
+class SyncFallbackVectorEnv(SyncVectorEnv):
+    """``num_envs`` copies of :attr:`env_entry_point` built with the same kwargs, stepped sequentially."""
+
+    env_entry_point: str
+    native = False
+
+    def __init__(self, num_envs: int = 1, *, autoreset_mode="next_step", **kwargs):
+        n = int(check_number("num_envs", num_envs, 1, 1e5))
+        mode = {v: k for k, v in _MODES.items()}.get(autoreset_mode, autoreset_mode)
+        cls = load_object(self.env_entry_point)
+        super().__init__([partial(cls, **kwargs)] * n, autoreset_mode=_MODES[check_choice("autoreset_mode", mode,
+                                                                                              tuple(_MODES))])
+
+    def policy_params(self) -> dict:
+        return self.envs[0].unwrapped.policy_params()
+
+
+class BeatingHeartSyncVectorEnv(SyncFallbackVectorEnv):
+    """SurgEnvs/BeatingHeart-v0's vector entry point (fallback, not native)."""
+
+    env_entry_point = "surg_envs.envs.beating_heart:BeatingHeartEnv"
