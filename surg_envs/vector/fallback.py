@@ -13,7 +13,7 @@ from functools import partial
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from surg_envs.registration import load_object
-from surg_envs.validation import check_choice, check_number
+from surg_envs.validation import check_action, check_choice, check_number
 
 _MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP}
 
@@ -30,6 +30,10 @@ class SyncFallbackVectorEnv(SyncVectorEnv):
         cls = load_object(self.env_entry_point)
         super().__init__([partial(cls, **kwargs)] * n, autoreset_mode=_MODES[check_choice("autoreset_mode", mode,
                                                                                               tuple(_MODES))])
+
+    def step(self, actions):
+        check_action(actions, self.action_space.shape)  # the native envs' errors, before any env steps
+        return super().step(actions)
 
     def policy_params(self) -> dict:
         return self.envs[0].unwrapped.policy_params()

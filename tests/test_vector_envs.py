@@ -1,0 +1,201 @@
+"""Native vector envs (``surg_envs/vector/``): the same trajectories as the single env, Gymnasium's vector
+conventions for every id that declares a ``vector_entry_point``, the same bad-input errors, the SB3 adapter."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import surg_envs  # noqa: F401
+from surg_envs.registration import ENVS, entry
+
+VECTOR_IDS = [e.id for e in ENVS if e.vector_entry_point]
+#: info entries compared between the native and the single env
+INFO = ("success", "is_success", "cost", "lateral_force_N", "closure_error_m", "joint_velocity_saturated", "time_s")
+NATIVE_TROCAR = ["SurgEnvs/TrocarTeleop-v0", "SurgEnvs/TrocarTeleop-v1"]
+
+
+def _single_trajectory(env_id, kwargs, seeds, actions):
+    """Each env alone, stepped like a next-step autoreset vector env."""
+    out = []
+    for i, seed in enumerate(seeds):
+        env = gym.make(env_id, **kwargs).unwrapped
+        obs, _ = env.reset(seed=seed)
+        rec = {"obs": [obs], "reward": [], "terminated": [], "truncated": [], "reason": [], **{k: [] for k in INFO}}
+        need = False
+        for a in actions[:, i]:
+            if need:
+                obs, info = env.reset()
+                r, te, tr, reason = 0.0, False, False, ""
+                need = False
+            else:
+                obs, r, te, tr, info = env.step(a)
+                reason = info["termination_reason"]
+                need = te or tr
+            for k, v in zip(("obs", "reward", "terminated", "truncated", "reason"), (obs, r, te, tr, reason)):
+                rec[k].append(v)
+            for k in INFO:
+                rec[k].append(info[k])
+        env.close()
+        out.append({k: np.asarray(v) for k, v in rec.items()})
+    return out
+
+
+@pytest.mark.parametrize("env_id,kwargs", [
+    ("SurgEnvs/TrocarTeleop-v0", {"horizon_s": 0.6}),
+    ("SurgEnvs/TrocarTeleop-v1", {"horizon_s": 0.6, "force_limit": 0.2, "hard_force_limit": 0.5}),
+    ("SurgEnvs/TrocarTeleop-v1", {"horizon_s": 0.5, "privileged": True, "command_profile": "smooth_random"}),
+])
+def test_native_matches_single_env(env_id, kwargs):
+    """300 steps of 3 envs with resets (horizon, terminations), out-of-range actions: observations and rewards equal
+    the single env's to 1e-9, flags and end reasons exactly."""
+    n, steps = 3, 300
+    actions = np.random.default_rng(7).uniform(-1.3, 1.3, (steps, n, 6))
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+    obs, _ = venv.reset(seed=40)
+    got = {"obs": [obs], "reward": [], "terminated": [], "truncated": [], "reason": [], **{k: [] for k in INFO}}
+    for a in actions:
+        obs, r, te, tr, info = venv.step(a)
+        for k, v in zip(("obs", "reward", "terminated", "truncated", "reason"),
+                        (obs, r, te, tr, info["termination_reason"])):
+            got[k].append(v)
+        for k in INFO:
+            got[k].append(info[k])
+    venv.close()
+    want = _single_trajectory(env_id, kwargs, [40 + i for i in range(n)], actions)
+    ends = 0
+    for i in range(n):
+        np.testing.assert_allclose(np.asarray(got["obs"])[:, i], want[i]["obs"], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(got["reward"])[:, i], want[i]["reward"], rtol=0, atol=1e-9)
+        for k in ("terminated", "truncated"):
+            np.testing.assert_array_equal(np.asarray(got[k])[:, i], want[i][k])
+        assert list(np.asarray(got["reason"])[:, i]) == list(want[i]["reason"])
+        for k in INFO:
+            np.testing.assert_allclose(np.asarray(got[k])[:, i].astype(float), want[i][k].astype(float), rtol=0,
+                                       atol=1e-9, err_msg=k)
+        ends += int(want[i]["terminated"].sum() + want[i]["truncated"].sum())
+    assert ends >= n  # every env went through at least one reset
+
+
+def test_termination_reasons_are_exercised():
+    """The low force limits of the second case really end episodes by force, not only by the horizon."""
+    kwargs = {"horizon_s": 0.6, "force_limit": 0.2, "hard_force_limit": 0.5}
+    actions = np.random.default_rng(7).uniform(-1.3, 1.3, (300, 1, 6))
+    (rec,) = _single_trajectory("SurgEnvs/TrocarTeleop-v1", kwargs, [40], actions)
+    assert "lateral_force_limit" in set(rec["reason"])
+
+
+def test_same_step_autoreset_matches_next_step():
+    kw = {"horizon_s": 0.3}
+    actions = np.random.default_rng(3).uniform(-1, 1, (70, 2, 6))
+    nxt = gym.make_vec("SurgEnvs/TrocarTeleop-v1", num_envs=2, vectorization_mode="vector_entry_point", **kw)
+    same = gym.make_vec("SurgEnvs/TrocarTeleop-v1", num_envs=2, vectorization_mode="vector_entry_point",
+                        autoreset_mode="same_step", **kw)
+    nxt.reset(seed=5)
+    same.reset(seed=5)
+    j = 0
+    finals = 0
+    for a in actions:
+        o1, r1, te1, tr1, i1 = nxt.step(a)
+        if (te1 | tr1).any():  # next-step mode: the following step is the reset; same-step returns it now
+            o_reset, *_ = nxt.step(a)
+            o2, r2, te2, tr2, i2 = same.step(a)
+            np.testing.assert_allclose(r2, r1, atol=1e-12)
+            ended = te1 | tr1
+            assert np.array_equal(i2["_final_obs"], ended)
+            for i in np.flatnonzero(ended):
+                np.testing.assert_array_equal(i2["final_obs"][i], o1[i])
+                assert i2["final_info"]["termination_reason"][i] == i1["termination_reason"][i]
+                np.testing.assert_array_equal(o2[i], o_reset[i])
+                finals += 1
+            break
+        o2, r2, *_ = same.step(a)
+        np.testing.assert_array_equal(o2, o1)
+        j += 1
+    assert finals >= 1
+
+
+@pytest.mark.parametrize("env_id", VECTOR_IDS)
+def test_vector_entry_point_conventions(env_id):
+    """Every id with a vector entry point: a VectorEnv with batched spaces, seeded resets reproducible per env,
+    observations in the space, Gymnasium's info masks, the single env's action errors."""
+    n = 3
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+    assert isinstance(venv, gym.vector.VectorEnv)
+    assert venv.num_envs == n
+    assert venv.observation_space.shape == (n, *venv.single_observation_space.shape)
+    obs, info = venv.reset(seed=11)
+    single = gym.make(env_id)
+    for i in range(n):
+        np.testing.assert_array_equal(obs[i], single.reset(seed=11 + i)[0])
+    assert venv.observation_space.contains(obs)
+    assert info["_termination_reason"].shape == (n,) and info["_termination_reason"].all()
+    venv.action_space.seed(0)
+    for _ in range(5):
+        obs, r, te, tr, info = venv.step(venv.action_space.sample())
+        assert venv.observation_space.contains(obs)
+        assert r.shape == (n,) and te.dtype == bool and tr.dtype == bool
+        assert set(single.unwrapped._last_info) <= {k for k in info if not k.startswith("_")}
+    with pytest.raises(ValueError, match="action must have shape"):
+        venv.step(np.zeros((n + 1, *venv.single_action_space.shape)))
+    bad = np.zeros(venv.action_space.shape)
+    bad[1, 0] = np.nan
+    with pytest.raises(ValueError, match="action must be finite"):
+        venv.step(bad)
+    venv.close()
+    single.close()
+
+
+@pytest.mark.parametrize("env_id", NATIVE_TROCAR)
+def test_native_is_registered_and_validates_kwargs_like_the_single_env(env_id):
+    assert entry(env_id).vector_entry_point == "surg_envs.vector.trocar:TrocarTeleopVectorEnv"
+    with pytest.raises(ValueError) as single_err:
+        gym.make(env_id, depth_range=(0.3, 0.1))
+    with pytest.raises(ValueError) as vec_err:
+        gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", depth_range=(0.3, 0.1))
+    assert str(vec_err.value) == str(single_err.value)
+    with pytest.raises(ValueError, match="num_envs"):
+        gym.make_vec(env_id, num_envs=0, vectorization_mode="vector_entry_point")
+
+
+def test_physics_advances_in_one_rollout_call_per_step(monkeypatch):
+    venv = gym.make_vec("SurgEnvs/TrocarTeleop-v1", num_envs=4, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    pool = venv.physics._pool
+    calls = []
+    real = pool.rollout
+    monkeypatch.setattr(pool, "rollout", lambda *a, **k: calls.append(1) or real(*a, **k))
+    for _ in range(3):
+        venv.step(np.zeros((4, 6)))
+    assert len(calls) == 3
+    venv.close()
+
+
+def test_sb3_adapter_trains_and_reports_terminal_observations():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from agents.vec_adapter import make_native_vec_env
+
+    venv = make_native_vec_env("SurgEnvs/TrocarTeleop-v1", n_envs=2, seed=0, env_kwargs={"horizon_s": 0.2})
+    obs = venv.reset()
+    assert obs.shape == (2, 29)
+    single = gym.make("SurgEnvs/TrocarTeleop-v1", horizon_s=0.2)
+    np.testing.assert_array_equal(obs[1], single.reset(seed=1)[0])
+    done_seen = False
+    for _ in range(25):
+        venv.step_async(np.zeros((2, 6)))
+        obs, rew, dones, infos = venv.step_wait()
+        if dones.any():
+            i = int(np.flatnonzero(dones)[0])
+            assert infos[i]["TimeLimit.truncated"] and infos[i]["termination_reason"] == "horizon"
+            assert infos[i]["terminal_observation"].shape == (29,)
+            assert not np.array_equal(infos[i]["terminal_observation"], obs[i])
+            done_seen = True
+    assert done_seen
+    model = PPO("MlpPolicy", VecMonitor(venv), n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(128)
+    assert model.num_timesteps >= 128
+    venv.close()
