@@ -97,6 +97,46 @@ def vector_rate(env_id: str, workers: int, kind: str, n: int) -> float:
     return rate
 
 
+NATIVE_NS = (1, 8, 64, 256)
+
+
+def native_vector_rates(env_id: str, steps: int, ns=NATIVE_NS) -> dict | None:
+    """For each N: aggregate steps/s of the env's native vector env (random actions, autoresets included) and of
+    its raw batched physics (the same per-env models stepped by the same ``mujoco.rollout`` pool, threads and
+    substeps, constant controls), measured back to back in this run; ``overhead`` is their ratio (limit 1.0).
+    None for an id without a native vector env."""
+    from surg_envs.registration import entry
+
+    e = entry(env_id)
+    if e is None or not e.vector_entry_point:
+        return None
+    out = {}
+    for n in ns:
+        venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+        if not getattr(venv, "native", False):
+            venv.close()
+            return {"native": False}
+        venv.reset(seed=0)
+        venv.action_space.seed(0)
+        acts = [venv.action_space.sample() for _ in range(8)]
+        iters = max(10, steps // n)
+        for i in range(3):
+            venv.step(acts[i])
+        t0 = time.perf_counter()
+        for i in range(iters):
+            venv.step(acts[i % 8])
+        env_rate = iters * n / (time.perf_counter() - t0)
+        ph = venv.physics
+        t0 = time.perf_counter()
+        for _ in range(iters):
+            ph.step()
+        raw = iters * n / (time.perf_counter() - t0)
+        out[str(n)] = {"steps_per_s": env_rate, "raw_batched_physics_steps_per_s": raw, "overhead": raw / env_rate,
+                       "threads": ph.nthread}
+        venv.close()
+    return out
+
+
 def render_fps(env_id: str, width: int, height: int, n: int) -> float | None:
     env = gym.make(env_id, render_mode="rgb_array", width=width, height=height)
     env.reset(seed=0)
@@ -261,6 +301,8 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
             vec[kind] = {str(w): vector_rate(env_id, w, kind, n if not quick else 100) for w in (1, 2, 4)}
         r["vector_steps_per_s"] = vec
         log(f"{env_id}: vectorised {vec}")
+        r["native_vector"] = native_vector_rates(env_id, 2000 if quick else 20000)
+        log(f"{env_id}: native vector env {r['native_vector']}")
         if "rgb_array" in u.metadata.get("render_modes", []):
             r["render_fps"] = {f"{w}x{h}": _repeat(lambda w=w, h=h: render_fps(env_id, w, h, 20 if quick else 200),
                                                    repeats) for w, h in ((84, 84), (640, 480))}
@@ -314,6 +356,17 @@ def markdown(results: dict) -> str:
     for env_id, r in results["envs"].items():
         for kind, vals in r["vector_steps_per_s"].items():
             lines.append(f"| {env_id} | {kind} | " + " | ".join(f"{vals[k]:,.0f}" for k in ("1", "2", "4")) + " |")
+    lines += ["", "Native vector envs (one mujoco.rollout call per control step; overhead = raw batched physics steps/s "
+              f"/ env steps/s, target <= {t['overhead_factor']} at N = 64):", "",
+              "| env | N | threads | steps/s | raw batched physics steps/s | overhead |", "|---|---|---|---|---|---|"]
+    for env_id, r in results["envs"].items():
+        nv = r.get("native_vector")
+        if not nv or not nv.get("native", True):
+            lines.append(f"| {env_id} | - | - | {'fallback (SyncVectorEnv), not native' if nv else 'none'} | - | - |")
+            continue
+        for n, row in nv.items():
+            lines.append(f"| {env_id} | {n} | {row['threads']} | {row['steps_per_s']:,.0f} | "
+                         f"{row['raw_batched_physics_steps_per_s']:,.0f} | {row['overhead']:.2f} |")
     lines += ["", "| env | rgb_array 84x84 frames/s | 640x480 frames/s |", "|---|---|---|"]
     for env_id, r in results["envs"].items():
         if "render_fps" in r:
