@@ -51,7 +51,7 @@ def make(kind: str, env_id: str, n_envs: int, seed: int):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed,
+    return make_vec_env(f"surg_envs:{env_id}", n_envs=n_envs, seed=seed,  # workers import surg_envs
                         vec_env_cls=SubprocVecEnv if kind == "subproc" else DummyVecEnv)
 
 
