@@ -294,9 +294,9 @@ class TrocarArm:
     def reward_terms(self, a: np.ndarray) -> dict[str, float]:
         """``lateral_force = (|f_xy| / force_limit)^2`` (true, noise-free force) and ``action_rate`` = mean of
         ``(a_t - a_{t-1})^2`` over the arm's 6 action components; remembers ``a``."""
-        lat, rate = tm.arm_reward_terms(np.array([self.lateral]), self.force_limit, a[None], self.prev_action[None])
+        lat, rate = tm.arm_reward_terms(self.lateral, self.force_limit, a[None], self.prev_action[None])
         self.prev_action = a
-        return {"lateral_force": float(lat[0]), "action_rate": float(rate[0])}
+        return {"lateral_force": lat, "action_rate": float(rate[0])}
 
     def cost(self) -> float:
         """The safety cost: 1.0 when the lateral force is above ``force_limit``, else 0.0."""

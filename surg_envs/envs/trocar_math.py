@@ -105,7 +105,8 @@ def termination_codes(closure: np.ndarray, closure_limit: float | None, lateral:
 def arm_reward_terms(lateral: np.ndarray, force_limit: float, action: np.ndarray,
                      prev_action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``lateral_force = (|f_xy| / force_limit)^2`` and ``action_rate`` = mean of ``(a_t - a_{t-1})^2`` over the 6
-    action components, each ``(N,)``."""
+    action components, each ``(N,)``; a float ``lateral`` (one env) is squared in Python floats (``pow``, which
+    differs from NumPy's ``x * x`` in the last bit for ~0.1 % of values)."""
     da = action - prev_action
     return (lateral / force_limit) ** 2, dot_rows(da, da) / 6.0
 
