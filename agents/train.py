@@ -37,15 +37,28 @@ def _versions() -> dict:
     return {"versions": package_versions(), "machine": machine_info()}
 
 
-def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path):
+VEC_KINDS = ("dummy", "subproc", "native")
+
+
+def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path, vec: str = "dummy"):
+    """The training envs: SB3's ``DummyVecEnv`` or ``SubprocVecEnv`` of Monitor-wrapped single envs, or the env's
+    native vector env through :class:`agents.vec_adapter.NativeVecEnv` with a ``VecMonitor``."""
     from stable_baselines3.common.env_util import make_vec_env
 
     import surg_envs  # noqa: F401  (registers the ids)
 
-    from stable_baselines3.common.vec_env import VecCheckNan
+    from stable_baselines3.common.vec_env import SubprocVecEnv, VecCheckNan, VecMonitor
 
+    if vec not in VEC_KINDS:
+        raise ValueError(f"vec must be one of {list(VEC_KINDS)}, got {vec!r}")
     monitor_dir.mkdir(parents=True, exist_ok=True)
-    venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs), monitor_dir=str(monitor_dir))
+    if vec == "native":
+        from agents.vec_adapter import make_native_vec_env
+
+        venv = VecMonitor(make_native_vec_env(env_id, n_envs, seed, env_kwargs), str(monitor_dir / "native"))
+    else:
+        venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs),
+                            monitor_dir=str(monitor_dir), vec_env_cls=SubprocVecEnv if vec == "subproc" else None)
     # a NaN action must fail here, with a message, not kill a SubprocVecEnv worker (EOFError, then close() hangs)
     return VecCheckNan(venv, raise_exception=True, check_inf=True)
 
@@ -173,7 +186,8 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
           timesteps: int | None = None, n_envs: int | None = None, out: str | None = None,
           resume: str | None = None, overwrite: bool = False, env_kwargs: dict | None = None,
           checkpoint_freq: int | None = None, keep_checkpoints: int | None = ckpt.DEFAULT_KEEP,
-          progress: bool = True, tensorboard: bool = True, log=None, device: str | None = None) -> dict:
+          progress: bool = True, tensorboard: bool = True, log=None, device: str | None = None,
+          vec: str | None = None) -> dict:
     """Train (or resume) and return the run's ``run.json`` content (plus ``run_dir``).
 
     ``device``: ``auto``, ``cpu`` or ``cuda`` (None: the config's ``device:``, else ``auto``); the one used is
@@ -182,6 +196,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
 
     ``seed`` defaults to 0 for a new run; on ``resume`` every argument left ``None`` comes from the run, and one
     that differs from it is refused (``RunError``). ``keep_checkpoints``: how many checkpoints to keep (None: all).
+    ``vec``: ``dummy`` (default), ``subproc`` or ``native`` (the env's native vector env, :mod:`agents.vec_adapter`).
     """
     import torch
     from stable_baselines3.common.callbacks import CallbackList
@@ -213,6 +228,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
                            f"to continue the run as it was, or start a new run with --out")
         hp, source = dict(saved["hyperparameters"]), saved["source_config"]
         env_kwargs, seed = saved["env_kwargs"] or {}, int(saved["seed"])
+        vec = vec or saved.get("vec", "dummy")
         target = int(timesteps or previous.get("target_timesteps") or hp["n_timesteps"])
         done_steps = int(previous.get("timesteps_done", 0))
         if previous.get("status") == "done" and target <= done_steps:
@@ -247,9 +263,10 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
     device = resolve_device(device or work.pop("device", None) or "auto")
     work.pop("device", None)
     segment = _next_segment(run_dir)
+    vec = vec or "dummy"
 
     def make_venv():
-        return _make_venv(env_id, workers, seed, env_kwargs, segment)
+        return _make_venv(env_id, workers, seed, env_kwargs, segment, vec)
 
     tb = str(run_dir / "tb") if tensorboard else None
     if resume:
@@ -278,7 +295,8 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
             raise
         with open(run_dir / "config.yml", "w") as fh:
             yaml.safe_dump({"env_id": env_id, "algo": algo, "seed": seed, "timesteps": target,
-                            "env_kwargs": env_kwargs, "hyperparameters": used, "source_config": source}, fh,
+                            "env_kwargs": env_kwargs, "hyperparameters": used, "source_config": source,
+                            "vec": vec}, fh,
                            sort_keys=False)
     wall_before = float((previous or {}).get("wall_time_s", 0.0))
     t0 = time.perf_counter()
@@ -308,7 +326,9 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
             ckpt.save_vecnormalize(model.get_env(), run_dir / "vecnormalize.pkl")
     finally:
         venv.close()
-    record(status="done", steps_per_s=(int(model.num_timesteps) - start_steps) / max(wall, 1e-9))
+    native = getattr(getattr(venv, "venv", None), "venv", None)  # VecCheckNan -> VecMonitor -> NativeVecEnv
+    extra = {"env_time_s": native.env_time_s} if hasattr(native, "env_time_s") else {}  # the rest is SB3's time
+    record(status="done", steps_per_s=(int(model.num_timesteps) - start_steps) / max(wall, 1e-9), vec=vec, **extra)
     return info | {"run_dir": str(run_dir)}
 
 
