@@ -2,6 +2,8 @@
 
 import json
 
+import gymnasium as gym
+
 import numpy as np
 import pytest
 
@@ -37,7 +39,8 @@ def test_collect_records_a_replayable_dataset_with_metadata(row, minari_dir, cap
     assert (minari_dir / ds_id).is_dir()
     ds = minari.load_dataset(ds_id)
     assert ds.total_episodes == 2 and ds.spec.env_spec.id == row.id
-    assert ds.spec.env_spec.kwargs == SHORT
+    full = {**gym.spec(row.id).kwargs, **SHORT}  # the row's registered kwargs and the user's
+    assert ds.spec.env_spec.kwargs == full
     meta = surg_envs_metadata(ds)
     assert meta["policy"]["name"] == policy and isinstance(meta["policy"]["params"], dict)
     assert meta["seeds"] == [7, 8] and meta["env_kwargs"] == SHORT
@@ -52,7 +55,7 @@ def test_collect_records_a_replayable_dataset_with_metadata(row, minari_dir, cap
     assert "termination_reason" in ep.infos and "sim_unstable" in ep.infos
     assert len(ep.infos["sim_unstable"]) == n + 1  # reset info and every step
     env = ds.recover_environment()
-    assert env.spec.id == row.id and env.spec.kwargs == SHORT
+    assert env.spec.id == row.id and env.spec.kwargs == full
     env.close()
     assert replay_errors(ds) == [0.0, 0.0]
 
