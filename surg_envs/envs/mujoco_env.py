@@ -283,6 +283,20 @@ class MujocoTaskEnv(gym.Env):
                  and self.data.warning[int(w)].number > 0]
         return ", ".join(names) or "non-finite activation"
 
+    def _settle(self, nstep: int) -> bool:
+        """Let the physics run ``nstep`` steps before an episode starts (warnings from earlier episodes are not
+        counted); returns whether it stayed stable."""
+        self._reset_warnings()
+        return self._step_physics(nstep)
+
+    @staticmethod
+    def _check_reset_options(options: dict, allowed) -> None:
+        unknown = set(options) - set(allowed)
+        if unknown:
+            names = " and ".join(f"'{a}'" for a in allowed) if len(allowed) <= 2 else \
+                ", ".join(f"'{a}'" for a in allowed[:-1]) + f" and '{allowed[-1]}'"
+            raise ValueError(f"reset options may only contain {names}, got {sorted(unknown)}")
+
     # hooks ----------------------------------------------------------------
     def _reset_task(self, options: dict) -> None:
         raise NotImplementedError

@@ -63,6 +63,10 @@ ARM_KWARGS = dict(
 
 
 
+#: the ``reset(options=...)`` keys the arm understands
+RESET_OPTIONS = ("depth", "stiffness")
+
+
 class TrocarArm:
     """The arm, its F/T sensor and the trocar port of one env (composition, not a base class).
 

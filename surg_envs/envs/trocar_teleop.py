@@ -16,6 +16,7 @@ from surg_envs.envs.trocar_arm import (
     JOINT_POSITION_NOISE,
     JOINT_VELOCITY_NOISE,
     MAX_SHAFT_TILT_DEG,
+    RESET_OPTIONS,
     REWARD_WEIGHTS,
     TIP_START_RANGE,
     TrocarArm,
@@ -217,15 +218,9 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         """The trocar arm's physics accessor (``surg_envs/models/trocar.py``)."""
         return self.arm.physics
 
-    def _settle(self, nstep: int) -> bool:
-        self._reset_warnings()
-        return self._step_physics(nstep)
-
     # ------------------------------------------------------------------ hooks
     def _reset_task(self, options: dict) -> None:
-        unknown = set(options) - {"depth", "stiffness"}
-        if unknown:
-            raise ValueError(f"reset options may only contain 'depth' and 'stiffness', got {sorted(unknown)}")
+        self._check_reset_options(options, RESET_OPTIONS)
         rng = self.np_random
         self.arm.reset(rng, options, self._settle, self.model)
         self.command.reset(rng)

@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.envs.obs_layout import ObsBlock, ObsLayout
-from surg_envs.envs.trocar_arm import REWARD_WEIGHTS, TrocarArm
+from surg_envs.envs.trocar_arm import RESET_OPTIONS, REWARD_WEIGHTS, TrocarArm
 from surg_envs.geometry import camera as cam_geom
 from surg_envs.models import clamping as scene
 from surg_envs.models.trocar import SHAFT_LENGTH
@@ -310,15 +310,9 @@ class VesselClampingEnv(MujocoTaskEnv):
     def physics(self):
         return self.arm.physics
 
-    def _settle(self, nstep: int) -> bool:
-        self._reset_warnings()
-        return self._step_physics(nstep)
-
     # ------------------------------------------------------------------ reset
     def _reset_task(self, options: dict) -> None:
-        unknown = set(options) - {"depth", "stiffness"}
-        if unknown:
-            raise ValueError(f"reset options may only contain 'depth' and 'stiffness', got {sorted(unknown)}")
+        self._check_reset_options(options, RESET_OPTIONS)
         rng = self.np_random
         self._place_camera(rng)
         self.clamp.set_jaw_command(0.0)

@@ -23,6 +23,8 @@ class EpisodeRecorder:
         self.reason = ""
         self.cost = 0.0
         self.unstable = False
+        self.t: list[float] = []
+        self.last: Mapping = {}
 
     def on_reset(self, obs: np.ndarray, info: Mapping) -> None:
         pass
@@ -33,6 +35,13 @@ class EpisodeRecorder:
         self.reason = info.get("termination_reason", "") or self.reason
         self.cost += float(info.get("cost", 0.0))
         self.unstable = self.unstable or bool(info.get("sim_unstable", False))
+        if not info.get("sim_unstable"):
+            self.last = info
+            self.t.append(info["time_s"])
+            self._record(info, estimates)
+
+    def _record(self, info: Mapping, estimates: Mapping[str, float]) -> None:
+        """Record a valid step's env-specific values (the time is in ``self.t``, the info in ``self.last``)."""
 
     def unless_unstable(self, value: float) -> float:
         """An error metric's value, or ``inf`` (the worst) if the episode went unstable."""

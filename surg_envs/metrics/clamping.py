@@ -25,14 +25,8 @@ class ClampingRecorder(EpisodeRecorder):
         super().__init__(env, policy)
         self.t, self.s, self.target, self.f_lat, self.f_tis, self.conv, self.clamped = [], [], [], [], [], [], []
         self.d_hat, self.depth, self.stage = [], [], []
-        self.last: Mapping = {}
 
-    def on_step(self, obs, reward, info: Mapping, estimates: Mapping[str, float]) -> None:
-        super().on_step(obs, reward, info, estimates)
-        if info.get("sim_unstable"):
-            return
-        self.last = info
-        self.t.append(info["time_s"])
+    def _record(self, info: Mapping, estimates: Mapping[str, float]) -> None:
         self.s.append(info["features_true"])
         self.target.append(info["target"])
         self.f_lat.append(info["lateral_force_N"])

@@ -61,11 +61,7 @@ class HeartRecorder(EpisodeRecorder):
         self.changes = [0.0]
         self.preds = {h: [] for h in HORIZONS_MS}
 
-    def on_step(self, obs, reward, info: Mapping, estimates: Mapping) -> None:
-        super().on_step(obs, reward, info, estimates)
-        if info.get("sim_unstable"):
-            return
-        self.t.append(info["time_s"])
+    def _record(self, info: Mapping, estimates: Mapping[str, float]) -> None:
         self.pos.append(info["position_error_mm"])
         self.rot.append(info["orientation_error_deg"])
         self.heart.append(np.asarray(info["true_heart_pos"], dtype=float))

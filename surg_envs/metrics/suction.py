@@ -23,14 +23,8 @@ class SuctionRecorder(EpisodeRecorder):
         super().__init__(env, policy)
         self.t, self.cov, self.res, self.lat, self.tis, self.pump = [], [], [], [], [], []
         self.finish = None
-        self.last: Mapping = {}
 
-    def on_step(self, obs, reward, info: Mapping, estimates: Mapping[str, float]) -> None:
-        super().on_step(obs, reward, info, estimates)
-        if info.get("sim_unstable"):
-            return
-        self.last = info
-        self.t.append(info["time_s"])
+    def _record(self, info: Mapping, estimates: Mapping[str, float]) -> None:
         self.cov.append(info["coverage"])
         self.res.append(info["residual_liquid"])
         self.lat.append(info["lateral_force_N"])

@@ -39,11 +39,7 @@ class TrocarRecorder(EpisodeRecorder):
         self.g_hat, self.g = np.nan, np.nan
         self.success = True
 
-    def on_step(self, obs, reward, info: Mapping, estimates: Mapping[str, float]) -> None:
-        super().on_step(obs, reward, info, estimates)
-        if info.get("sim_unstable"):
-            return
-        self.t.append(info["time_s"])
+    def _record(self, info: Mapping, estimates: Mapping[str, float]) -> None:
         self.f.append(info["lateral_force_vec_N"])
         self.depth.append(info["true_depth_m"])
         self.d_hat.append(estimates.get("d_hat", np.nan))
