@@ -178,11 +178,14 @@ def load_object(spec: str):
 
 def env_kwarg_names(env_id: str) -> list[str]:
     """The keyword arguments ``gymnasium.make(env_id, ...)`` accepts for a suite env: its constructor's
-    parameters (``[]`` for an id that is not ours)."""
+    parameters and the ``EXTRA_KWARGS`` it passes through (``[]`` for an id that is not ours)."""
     import inspect
 
     e = entry(env_id)
     if e is None:
         return []
-    params = inspect.signature(load_object(e.entry_point).__init__).parameters
-    return sorted(k for k, p in params.items() if k != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD))
+    cls = load_object(e.entry_point)
+    params = inspect.signature(cls.__init__).parameters
+    names = {k for k, p in params.items() if k != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+    # an env that passes ``**kwargs`` through to a component (the trocar arm) names them in ``EXTRA_KWARGS``
+    return sorted(names | set(getattr(cls, "EXTRA_KWARGS", ())))

@@ -94,6 +94,7 @@ def require_envs(*ids: str) -> None:
 
 def make_env(env_id: str, env_kwargs: dict):
     require_envs(env_id)
+    check_env_kwarg_names(env_id, env_kwargs)
     try:
         return gym.make(env_id, **env_kwargs)
     except (TypeError, ValueError) as e:

@@ -146,6 +146,9 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     * v0: initial release.
     """
 
+    #: the trocar arm's arguments, passed through ``**arm_kwargs`` (documented in ``envs/trocar_arm.py``)
+    EXTRA_KWARGS = tuple(ARM_KWARGS)
+
     def __init__(
         self,
         render_mode: str | None = None,

@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.envs.obs_layout import ObsBlock, ObsLayout
-from surg_envs.envs.trocar_arm import RESET_OPTIONS, REWARD_WEIGHTS, TrocarArm
+from surg_envs.envs.trocar_arm import ARM_KWARGS, RESET_OPTIONS, REWARD_WEIGHTS, TrocarArm
 from surg_envs.geometry import camera as cam_geom
 from surg_envs.models import clamping as scene
 from surg_envs.models.trocar import SHAFT_LENGTH
@@ -143,6 +143,9 @@ class VesselClampingEnv(MujocoTaskEnv):
     ## Version history
     * v0: initial release.
     """
+
+    #: the trocar arm's arguments, passed through ``**arm_kwargs`` (documented in ``envs/trocar_arm.py``)
+    EXTRA_KWARGS = tuple(ARM_KWARGS)
 
     def __init__(
         self,
