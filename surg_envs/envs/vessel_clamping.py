@@ -131,7 +131,7 @@ class VesselClampingEnv(MujocoTaskEnv):
     Every ``TrocarArm`` argument (``surg_envs/envs/trocar_arm.py: ARM_KWARGS``, passed through: port placement,
     depth, stiffness, F/T noise, limits...; here ``depth_range`` defaults to (0.06, 0.09) m so that the jaws start
     above the organ), ``control_freq`` (100 Hz), ``physics_dt`` (0.002 s),
-    ``horizon_s`` (90 s), ``obs_mode``, ``image_size`` ((640, 480) px), ``markers_off_image`` (False),
+    ``horizon_s`` (150 s), ``obs_mode``, ``image_size`` ((640, 480) px), ``markers_off_image`` (False),
     ``target``, ``target_click_noise_px`` (1.0), ``clamp_fraction_range`` ((0.35, 0.65)), ``clamp_clearance``
     (0.002 m), ``pixel_noise_std`` (0.2 px), ``spot_dropout_prob`` (0), ``camera_fovy`` (60 deg),
     ``camera_fovy_error_deg`` (0), ``camera_pos_range``, ``vessel_center`` ((0, 0.01) m), ``vessel_angle_deg``
@@ -150,7 +150,7 @@ class VesselClampingEnv(MujocoTaskEnv):
         *,
         control_freq: float = 100.0,
         physics_dt: float = 0.002,
-        horizon_s: float = 90.0,
+        horizon_s: float = 150.0,
         obs_mode: str = "features",
         image_size: tuple[int, int] = (640, 480),
         markers_off_image: bool = False,

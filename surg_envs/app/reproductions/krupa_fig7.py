@@ -5,8 +5,9 @@ omega_z probe, phi servoed under saturation, then the ``(u, v)`` block identifie
 then ``J_i31`` and alpha), inside the Eq. 5 trocar force loop with the least-squares depth estimate, on
 ``SurgEnvs/VesselClamping-v0`` with its default 640x480 endoscope, then the clamp closes. The paper's timeline
 (phi linear under saturation to ~15 s, u_c, v_c exponential from ~20 s to ~40 s, then alpha) is run in full
-(``horizon_s`` = 90 s). Initial configurations differ per episode (seed): endoscope pose, insertion depth, wall
-stiffness, clamping point on the vessel. The comparator ``visual_servo_direct`` (all Eq. 8 entries identified up
+(``horizon_s`` = 150 s: on the v1 arm the shaft starts tilted by up to 15 deg, so phi and (u, v) have further to
+go than in the paper). Initial configurations differ per episode (seed): endoscope pose, port placement and shaft
+tilt, insertion depth, wall stiffness, clamping point on the vessel. The comparator ``visual_servo_direct`` (all Eq. 8 entries identified up
 front, all features at once) runs on the same seeds.
 
 Robustness rows (``robustness=True``) rerun the staged controller, unchanged, under: pixel noise 1 px (default 0.2),
@@ -27,7 +28,7 @@ from surg_envs.metrics.clamping import FEATURES
 from surg_envs.results import machine_info, package_versions, write_record
 
 ENV_ID = "SurgEnvs/VesselClamping-v0"
-HORIZON_S = 90.0
+HORIZON_S = 150.0
 TABLE_METRICS = ("time_to_converge_s", "clamp_time_s", "feature_error_px", "alpha_error_px", "phi_error_deg",
                  "max_lateral_force_N", "max_tissue_force_N", "clamp_success")
 STAGES = ("identify_phi", "phi", "identify_uv", "uv", "identify_alpha", "alpha", "done")
