@@ -174,3 +174,104 @@ def test_reproduction_writes_table_json_and_frames(tmp_path):
     table = open(paths["table"]).read()
     assert "sweep_and_suction" in table and "coverage" in table
     assert (tmp_path / "cleaning_suction.png").stat().st_size > 1000
+
+
+SMALL = [(290, 225), (350, 225), (350, 275), (290, 275)]
+TILTED = OrganPose(np.radians(5.0), np.radians(-3.0), (-0.015, 0.01), (0.02, -0.02))
+
+
+def _jet_at_region(env, steps, pump=1.0):
+    info = {}
+    for _ in range(steps):
+        _, _, term, _, info = env.step(_zero(pump))
+        assert not term
+    return info
+
+
+@pytest.mark.parametrize("boundary", ["closed", "outflow"])
+def test_liquid_stays_in_the_patient_until_it_is_sucked(make, boundary):
+    """Nothing leaves the abdomen but through the cannula: with the default closed patch edge the runoff pools on the
+    organ; with an outflow edge what drains off still counts as residual (and as spill). No suction, no finish."""
+    kw = {} if boundary == "closed" else {"liquid_kwargs": {"boundary": "outflow"}}
+    env = make(ENV_ID, region=SQUARE, organ_pose=TILTED, shaft_tilt_deg=0.0, coverage_goal=1e-3, residual_goal=1.0,
+               **kw)
+    env.reset(seed=5)
+    u = env.unwrapped
+    _jet_at_region(env, 150)
+    info = _jet_at_region(env, 600, pump=0.0)  # 12 s: the liquid runs downhill and pools
+    lq = u.liquid
+    assert info["liquid_jetted_m3"] > 0 and info["coverage"] > 1e-3
+    if boundary == "closed":
+        assert lq.liquid_outflow == 0.0
+        assert lq.volume() == pytest.approx(lq.liquid_in, rel=1e-12)
+    else:
+        assert lq.liquid_outflow > 0.01 * lq.liquid_in  # this slope drains through the edge
+    assert info["residual_liquid"] == pytest.approx(1.0, rel=1e-12)
+    assert info["spill_outside_region"] >= lq.liquid_outflow / info["liquid_jetted_m3"]
+    assert not info["finished"]  # coverage and residual goals met, but nothing was sucked
+
+
+def test_residual_is_what_suction_has_not_taken_back(make):
+    env = make(ENV_ID, region=SQUARE, organ_pose=OrganPose(), shaft_tilt_deg=0.0, depth=0.09)
+    env.reset(seed=6)
+    u = env.unwrapped
+    _jet_at_region(env, 100)
+    a = _zero(0.0)
+    a[2] = 1.0  # down the shaft (50 mm/s) until the nozzle is within suction reach
+    for _ in range(200):
+        env.step(a)
+        if u._nozzle_distance < 0.008:
+            break
+    info = _jet_at_region(env, 100, pump=-1.0)
+    assert info["liquid_sucked_m3"] > 0
+    assert info["residual_liquid"] == pytest.approx(1.0 - info["liquid_sucked_m3"] / info["liquid_jetted_m3"],
+                                                    rel=1e-9)
+
+
+def test_random_shaft_tilt_starts_the_spot_off_centre_and_the_sweep_still_covers(make):
+    """The v1 arm draws the port and a shaft tilt up to 15 deg: the spot (the jet's image) starts off-centre; the
+    identification and the raster sweep cope (coverage goal met after the sweep), over a few seeds."""
+    offsets = []
+    for seed in (0, 1, 3):
+        env = make(ENV_ID, region=SMALL, organ_pose=OrganPose())
+        pol = policy_for(env, "sweep_and_suction")
+        obs, info = env.reset(seed=seed)
+        pol.reset(seed=seed)
+        sl = env.unwrapped.layout.slices
+        offsets.append(np.hypot(*(obs[sl["features"]][:2] - (320.0, 240.0))))
+        while pol.phase in ("identify", "sweep"):
+            obs, _, term, trunc, info = env.step(pol.act(obs))
+            assert not (term or trunc)
+        assert info["coverage"] >= env.unwrapped.coverage_goal, seed
+        assert info["liquid_sucked_m3"] == 0.0
+    assert max(offsets) > 50.0
+
+
+def test_reference_finishes_only_after_sucking_the_pools_up(make):
+    """sweep_and_suction: sweep, then suction pool by pool (touch, retract, suck); the env says finished only
+    once enough liquid was sucked back; residual falls during suction; the tissue is never pressed beyond the
+    limit nor sucked. Seed 1 starts with the spot ~90 px off-centre (random shaft tilt)."""
+    env = make(ENV_ID, region=SMALL, organ_pose=OrganPose(), horizon_s=90.0, residual_goal=0.5)
+    pol = policy_for(env, "sweep_and_suction")
+    obs, info = env.reset(seed=1)
+    pol.reset(seed=1)
+    u = env.unwrapped
+    res, pumps, costs, tissue, sucking = [], [], [], [], []
+    term = trunc = False
+    while not (term or trunc):
+        obs, _, term, trunc, info = env.step(pol.act(obs))
+        res.append(info["residual_liquid"])
+        pumps.append(info["pump"])
+        costs.append(info["cost"])
+        tissue.append(info["tissue_force_N"])
+        sucking.append(info["sucking_tissue"])
+    assert info["termination_reason"] == "finished" and info["success"]
+    assert info["liquid_sucked_m3"] >= 0.5 * info["liquid_jetted_m3"]
+    res, pumps = np.array(res), np.array(pumps)
+    first_suck = int(np.argmax(pumps < 0))
+    assert pumps[first_suck] < 0 and res[first_suck - 1] == pytest.approx(1.0)  # nothing lost before suction
+    assert res[-1] <= 0.5 < res[first_suck - 1]
+    assert np.all(np.diff(res[first_suck:]) <= 1e-12)  # residual only falls once suction started
+    assert pol.visits >= 1
+    assert max(tissue) > 0.05  # the nozzle did touch the tissue (the touch-and-retract approach) ...
+    assert max(tissue) < u.tissue_force_limit and not any(sucking) and sum(costs) == 0  # ... gently, never sucking it

@@ -13,10 +13,16 @@ of the remaining liquid, pool by pool.
   saturated at ``sweep_speed_px`` (so the jet's speed over the tissue, hence its dwell, is set in the image); the pump
   irrigates throughout.
 * **Suction**: after ``settle_s`` (the liquid runs and pools), pools are read from the observation's image-space
-  liquid map (4-connected blocks above ``pool_min_ul``) and visited in order of volume: servo the spot onto the pool,
-  descend along the shaft until the F/T sensor feels the tissue (axial force above ``touch_N``), retract for
-  ``retract_s``, suck (following the pool's centroid) until its blocks are below ``pool_min_ul`` or ``suck_max_s``
-  passed. When no pool is left the pump stops and the tool holds still.
+  liquid map (4-connected blocks above ``pool_min_ul``) and visited in order of volume, each at its wettest block
+  (the low point its liquid drains to): servo the spot onto the block with the nozzle lifted clear of the tissue
+  (moving the spot by dead reckoning with the identified Jacobian while it is hidden, backing up along the shaft if
+  the F/T sensor feels the tissue on the way), descend along the shaft until the F/T sensor feels the tissue (axial
+  change above ``touch_N``; fast down to ``slow_zone`` above the last touch point, slowly below), retract for
+  ``retract_s``, then hold still with the pump reversed while the observed suction rate (the decrease of the map's
+  total volume over ``stall_s``) stays above ``stall_fraction`` of the pump's rate and the block is wet, at most
+  ``suck_max_s``; lift ``lift_clearance`` and pick the largest pool's wettest block again. A block the spot cannot
+  reach in ``approach_max_s`` is skipped. When no pool is left (or after ``max_visits``) the pump stops and the
+  tool holds still.
 
 Every 4-DOF command ``W*`` goes through the trocar force loop of Eq. 5 (:class:`baselines.trocar.compliance.
 TrocarCompliance` with the Appendix 1 least-squares depth estimate), as the clamping controller does; the
@@ -44,9 +50,10 @@ UV = (U_C, V_C)
 SWEEP_DOFS = (OMEGA_X, OMEGA_Y)
 
 
-def pools_from_map(liquid_map: np.ndarray, min_ul: float) -> list[tuple[float, float, float]]:
+def pools_from_map(liquid_map: np.ndarray, min_ul: float) -> list[tuple[float, float, float, tuple[int, int]]]:
     """Pools of an image-space liquid map (rows x cols, uL per block): 4-connected sets of blocks above ``min_ul``,
-    as ``(volume uL, row, col)`` (volume-weighted centroid, in block units), sorted by decreasing volume."""
+    as ``(volume uL, row, col, wettest)`` (volume-weighted centroid, in block units; ``wettest`` the ``(row, col)``
+    of the pool's block holding the most liquid), sorted by decreasing volume."""
     wet = liquid_map > min_ul
     labels = -np.ones(liquid_map.shape, dtype=int)
     pools = []
@@ -64,7 +71,9 @@ def pools_from_map(liquid_map: np.ndarray, min_ul: float) -> list[tuple[float, f
                     stack.append((rr, cc))
         rc = np.array(cells, dtype=float)
         w = liquid_map[tuple(rc.astype(int).T)]
-        pools.append((float(w.sum()), float(w @ rc[:, 0] / w.sum()), float(w @ rc[:, 1] / w.sum())))
+        r0, c0 = cells[int(np.argmax(w))]
+        pools.append((float(w.sum()), float(w @ rc[:, 0] / w.sum()), float(w @ rc[:, 1] / w.sum()),
+                      (int(r0), int(c0))))
     return sorted(pools, key=lambda p: -p[0])
 
 
@@ -73,20 +82,26 @@ class SweepAndSuctionPolicy(Policy):
 
     Parameters: ``k`` (force-loop damping, 1e-3 m/(s N)), ``d0`` (initial depth estimate, 0.08 m), ``force_loop``
     (True), ``spacing_px`` (sweep line spacing, 16), ``sweep_speed_px`` (40 px/s), ``gain`` lambda (2.0 1/s),
-    ``tol_px`` (waypoint reached, 6), ``probe_speed`` (1.5 deg/s), ``probe_s`` (1.0 s), ``settle_s`` (2.0 s),
-    ``pool_min_ul`` (40 uL per block), ``descend_speed`` (3 mm/s), ``touch_N`` (0.3 N), ``retract_s`` (0.5 s),
-    ``suck_max_s`` (8 s), ``max_pools`` (6).
+    ``inset_px`` (raster line ends inside the outline, 3), ``tol_px`` (waypoint reached, 6), ``probe_speed``
+    (1.5 deg/s), ``probe_s`` (1.0 s), ``settle_s`` (2.0 s), ``pool_min_ul`` (40 uL per block), ``descend_speed``
+    (6 mm/s), ``touch_N`` (0.25 N), ``retract_s`` (0.4 s), ``suck_max_s`` (30 s), ``stall_s`` (1 s),
+    ``stall_fraction`` (0.08), ``lift_speed`` (20 mm/s, also the fast descent), ``lift_clearance`` (20 mm),
+    ``max_clearance`` (50 mm), ``slow_zone`` (10 mm), ``ft_reference_s`` (0.2 s: the axial F/T reference is taken
+    once the descent moves), ``approach_speed_px`` (120 px/s), ``approach_max_s`` (6 s), ``descend_max_s`` (20 s),
+    ``max_visits`` (60).
     """
 
     name = "sweep_and_suction"
     supported_envs = ()
     requires_env_params = frozenset({"control_dt", "obs_layout", "twist_scale", "shaft_length", "action_mode",
-                                     "image_size", "map_shape"})
+                                     "image_size", "map_shape", "suction_rate"})
     requires_action_mode = "tip_twist"
     defaults = MappingProxyType({
-        "k": 1e-3, "d0": 0.08, "force_loop": True, "spacing_px": 16.0, "sweep_speed_px": 40.0, "gain": 2.0,
+        "k": 1e-3, "d0": 0.08, "force_loop": True, "spacing_px": 16.0, "inset_px": 3.0, "sweep_speed_px": 40.0, "gain": 2.0,
         "tol_px": 6.0, "probe_speed": math.radians(1.5), "probe_s": 1.0, "settle_s": 2.0, "pool_min_ul": 40.0,
-        "descend_speed": 0.003, "touch_N": 0.3, "retract_s": 0.5, "suck_max_s": 8.0, "max_pools": 6})
+        "descend_speed": 0.006, "touch_N": 0.25, "retract_s": 0.4, "suck_max_s": 30.0, "stall_s": 1.0,
+        "stall_fraction": 0.08, "lift_speed": 0.02, "lift_clearance": 0.02, "max_clearance": 0.05, "slow_zone": 0.01, "ft_reference_s": 0.2, "approach_speed_px": 120.0,
+        "approach_max_s": 6.0, "descend_max_s": 20.0, "max_visits": 60})
 
     def __init__(self, observation_space, action_space, env_params=None, **params):
         super().__init__(observation_space, action_space, env_params, **params)
@@ -103,6 +118,7 @@ class SweepAndSuctionPolicy(Policy):
         self.dt = float(p["control_dt"])
         self.width, self.height = p["image_size"]
         self.map_shape = tuple(p["map_shape"])
+        self.suction_ul_s = float(p["suction_rate"]) * 1e9  # the pump's suction rate, uL/s
         self._inv_scale = 1.0 / np.asarray(p["twist_scale"], dtype=float)
         if q["force_loop"]:
             depth = LeastSquaresDepth(q["d0"], self.dt, p["shaft_length"])
@@ -122,17 +138,23 @@ class SweepAndSuctionPolicy(Policy):
         self.index = 0
         self.timer = 0.0
         self.pool = None
-        self.pools_done = 0
+        self.target = None
+        self.visits = 0
+        self.unreachable = set()
+        self.spot = np.zeros(2)  # (u_c, v_c) last measured or dead-reckoned
+        self.history = []
         self.f_z0 = None
+        self.f0 = np.zeros(3)
+        self.clearance = None  # m above the last touch point (None before the first touch)
 
     # ------------------------------------------------------------------ helpers
-    def _servo(self, s, target) -> np.ndarray:
-        """Eq. 9 on the (u_c, v_c) block with the image velocity saturated at ``sweep_speed_px``."""
+    def _servo(self, s, target, cap: float | None = None) -> np.ndarray:
+        """Eq. 9 on the (u_c, v_c) block with the image velocity saturated at ``cap`` (default ``sweep_speed_px``)."""
         e = np.zeros(4)
         e[list(UV)] = np.asarray(target) - s[list(UV)]
         rate = self.params["gain"] * e
         norm = math.hypot(rate[0], rate[1])
-        cap = self.params["sweep_speed_px"]
+        cap = self.params["sweep_speed_px"] if cap is None else cap
         if norm > cap:
             rate *= cap / norm
         return eq9_command(self.J, rate, 1.0, UV, SWEEP_DOFS)
@@ -141,9 +163,11 @@ class SweepAndSuctionPolicy(Policy):
         mr, mc = self.map_shape
         return np.array([(col + 0.5) * self.width / mc, (row + 0.5) * self.height / mr])
 
+    def _liquid_map(self, obs) -> np.ndarray:
+        return obs[self._sl["liquid_map"]].reshape(self.map_shape)
+
     def _pools(self, obs) -> list:
-        lm = obs[self._sl["liquid_map"]].reshape(self.map_shape)
-        return pools_from_map(lm, self.params["pool_min_ul"])
+        return pools_from_map(self._liquid_map(obs), self.params["pool_min_ul"])
 
     # ------------------------------------------------------------------ act
     def act(self, observation: np.ndarray) -> np.ndarray:
@@ -172,7 +196,7 @@ class SweepAndSuctionPolicy(Policy):
             self.J = self.identifier.fill(self.J)
             n = int(round(obs[self._sl["outline_n"]][0]))
             outline = obs[self._sl["outline"]].reshape(-1, 2)[:n]
-            self.waypoints = raster_waypoints(outline, q["spacing_px"], step=q["spacing_px"])
+            self.waypoints = raster_waypoints(outline, q["spacing_px"], step=q["spacing_px"], inset=q["inset_px"])
             self.phase = "sweep"
         if self.phase == "sweep":
             if not valid[[U_C, V_C]].all():
@@ -187,43 +211,89 @@ class SweepAndSuctionPolicy(Policy):
             return self._servo(s, target), 1.0
         self.timer += dt
         if self.phase == "settle":
+            if valid[[U_C, V_C]].all():
+                self.spot = s[list(UV)].copy()
             if self.timer >= q["settle_s"]:
-                self._next_pool(obs)
+                self.f0 = f.copy()
+                self._next_target(obs)
             return zero, 0.0
-        if self.phase == "approach":
-            if not valid[[U_C, V_C]].all():
+        if self.phase == "approach":  # spot onto the target block, the nozzle lifted clear of the tissue
+            target = self._block_to_px(*self.target)
+            if valid[[U_C, V_C]].all():
+                self.spot = s[list(UV)].copy()
+            if math.hypot(*(target - self.spot)) < q["tol_px"] and valid[[U_C, V_C]].all():
+                self.phase, self.timer = "descend", 0.0
                 return zero, 0.0
-            target = self._block_to_px(*self.pool[1:])
-            if math.hypot(*(target - s[list(UV)])) < q["tol_px"]:
-                self.phase, self.timer, self.f_z0 = "descend", 0.0, f[2]
-            return self._servo(s, target), 0.0
-        if self.phase == "descend":
-            if abs(f[2] - self.f_z0) > q["touch_N"] or self.timer > 40.0:
-                self.phase, self.timer = "retract", 0.0
+            if self.timer > q["approach_max_s"]:  # the spot cannot get there (off the organ): another target
+                self.unreachable.add(self.target)
+                self.phase, self.timer = "lift", 0.0
                 return zero, 0.0
-            return np.array([q["descend_speed"], 0.0, 0.0, 0.0]), 0.0
-        if self.phase == "retract":
+            # hidden spot (organ or tool in the way): dead reckoning with the identified Jacobian block
+            sp = np.zeros(4)
+            sp[list(UV)] = self.spot
+            w = self._servo(sp, target, q["approach_speed_px"])
+            self.spot = self.spot + (self.J[np.ix_(UV, SWEEP_DOFS)] @ w[list(SWEEP_DOFS)]) * dt
+            if self.clearance is not None and self.clearance < q["max_clearance"] \
+                    and np.linalg.norm(f - self.f0) > q["touch_N"]:
+                w[0] = self._move(-q["lift_speed"])[0]  # brushing the tissue on the way: up along the shaft
+            return w, 0.0
+        if self.phase == "descend":  # along the shaft until the F/T sensor feels the tissue
+            if self.timer <= q["ft_reference_s"]:  # the axial reading once moving (the start's transient passed)
+                self.f_z0 = f[2]
+            elif abs(f[2] - self.f_z0) > q["touch_N"] or self.timer > q["descend_max_s"]:
+                self.phase, self.timer, self.clearance = "retract", 0.0, 0.0
+                return zero, 0.0
+            fast = self.clearance is not None and self.clearance > q["slow_zone"]
+            return self._move(q["lift_speed"] if fast else q["descend_speed"]), 0.0
+        if self.phase == "retract":  # clearance above the tissue: the nozzle must not suck it
             if self.timer >= q["retract_s"]:
-                self.phase, self.timer = "suck", 0.0
-            return np.array([-q["descend_speed"], 0.0, 0.0, 0.0]), 0.0
-        if self.phase == "suck":
-            pools = self._pools(obs)
-            near = [p for p in pools if math.hypot(p[1] - self.pool[1], p[2] - self.pool[2]) <= 1.5]
-            if not near or self.timer >= q["suck_max_s"]:
-                self.pools_done += 1
-                self._next_pool(obs)
+                self.phase, self.timer, self.history = "suck", 0.0, []
+            return self._move(-q["descend_speed"]), 0.0
+        if self.phase == "suck":  # hold still over the low point, pump reversed, while it is where the liquid is
+            lm = self._liquid_map(obs)
+            self.history.append(float(lm.sum()))
+            lag = int(round(q["stall_s"] / dt))
+            here = lm[self.target]
+            done = here < q["pool_min_ul"] or self.timer >= q["suck_max_s"]
+            if len(self.history) > lag:  # drained here (no inflow) or the liquid now lies deeper elsewhere
+                rate = (self.history[-1 - lag] - self.history[-1]) / q["stall_s"]
+                done = done or rate < q["stall_fraction"] * self.suction_ul_s
+            if done:
+                self.visits += 1
+                self.phase, self.timer = "lift", 0.0
                 return zero, 0.0
-            self.pool = near[0]
-            w = self._servo(s, self._block_to_px(*self.pool[1:])) if valid[[U_C, V_C]].all() else zero
-            return w, -1.0
+            return zero, -1.0
+        if self.phase == "lift":  # up along the shaft before moving to the next target
+            if self.clearance >= q["lift_clearance"]:
+                self.f0 = f.copy()
+                self._next_target(obs)
+                return zero, 0.0
+            return self._move(-q["lift_speed"]), 0.0
         return zero, 0.0
 
-    def _next_pool(self, obs) -> None:
+    def _move(self, speed: float) -> np.ndarray:
+        """Along the shaft at ``speed`` (m/s, > 0 towards the tissue), keeping count of the clearance above the last
+        touch point."""
+        if self.clearance is not None:
+            self.clearance -= speed * self.dt
+        return np.array([speed, 0.0, 0.0, 0.0])
+
+    def _next_target(self, obs) -> None:
+        """The wettest block (the low point the liquid drains to) of the largest pool still seen, or done."""
         pools = self._pools(obs)
-        if not pools or self.pools_done >= self.params["max_pools"]:
+        if not pools or self.visits >= self.params["max_visits"]:
             self.phase = "done"
             return
+        lm = self._liquid_map(obs)
         self.pool = pools[0]
+        self.target = pools[0][3]
+        if self.target in self.unreachable:  # the wettest block of the pool the spot can reach
+            blocks = [b for b in zip(*np.nonzero(lm > self.params["pool_min_ul"])) if tuple(map(int, b))
+                      not in self.unreachable]
+            if not blocks:
+                self.phase = "done"
+                return
+            self.target = tuple(map(int, max(blocks, key=lambda b: lm[b])))
         self.phase, self.timer = "approach", 0.0
 
 

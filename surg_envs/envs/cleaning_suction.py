@@ -62,7 +62,11 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     The liquid and the contamination are a height-field model of their own on the same 48 x 48 grid as the organ
     (``surg_envs/physiology/surface_liquid.py: LiquidLayer``: jet deposit, exponential removal law in the local
     fluence, downhill flow on ``z + h`` conserving volume, suction, exact accounting); they are drawn into the organ's
-    texture, so the rendered image (and the ``pixels`` observation) shows them.
+    texture, so the rendered image (and the ``pixels`` observation) shows them. The patch edge is closed
+    (``boundary="closed"``): the patch stands for the part of the abdomen under the camera, and liquid that runs
+    off the organ's slopes does not vanish, it pools at the patch's low points (the rim, the pocket) where it must
+    be sucked up. Nothing leaves the patient but through the cannula: with ``liquid_kwargs={"boundary":
+    "outflow"}`` the liquid drained through the edge, and a jet that misses the organ, still count as residual.
 
     * The **region** is a polygon in image pixels (the surgeon's outline on the screen, ``region`` argument or drawn
       per episode: one of :data:`REGION_SHAPES`, rotated, 60-110 px radius at 480 px height, around the image of a
@@ -112,14 +116,15 @@ class CleaningSuctionEnv(MujocoTaskEnv):
 
     ## Rewards
     ``reward = sum_i w_i term_i`` (``info["reward_terms"]``, ``info["reward_weights"]``; defaults in brackets):
-    ``cleaning`` (+10): increase of the coverage this step; ``residual_liquid`` (-0.05): liquid on the surface (mL)
-    times ``control_dt``; ``spill`` (-0.2): liquid (mL) newly outside the region, drained off the organ or jetted
+    ``cleaning`` (+10): increase of the coverage this step; ``residual_liquid`` (-0.05): liquid still in the patient
+    (mL, see ``info``) times ``control_dt``; ``spill`` (-0.2): liquid (mL) newly outside the region, drained off the organ or jetted
     past it this step; ``tissue_force`` (-1): ``(tissue_force / tissue_force_limit)^2``; ``tissue_suction`` (-1):
     the suction command magnitude while the nozzle touches the tissue; ``finished`` (+10): 1 on the step the task is
     finished; ``time`` (-0.01): 1 per step; the arm's ``lateral_force`` (-1) and ``action_rate`` (-0.05).
 
     ``info``: ``coverage`` (fraction of the region's cells clean, ``c < clean_threshold``), ``residual_liquid``
-    (liquid on the surface / liquid supplied), ``spill_outside_region`` (liquid outside the region on the surface,
+    (liquid jetted and not sucked back out, i.e. on the organ, drained off it or jetted past it, / liquid jetted:
+    ``1 - liquid_sucked / liquid_jetted``), ``spill_outside_region`` (liquid outside the region on the surface,
     drained off the organ or jetted past it, / liquid jetted), the liquid volumes (``liquid_*_m3``),
     ``tissue_force_N``, ``sucking_tissue``, ``nozzle_distance_m`` (along the axis, -1 if it misses),
     ``cost`` (1 when the lateral force exceeds ``force_limit``, the tissue force ``tissue_force_limit`` or the
@@ -127,17 +132,17 @@ class CleaningSuctionEnv(MujocoTaskEnv):
 
     ## Episode end
     Termination when the task is finished (``"finished"``: coverage >= ``coverage_goal`` and residual liquid <=
-    ``residual_goal`` with the pump off), when the tissue force exceeds ``hard_tissue_force_limit``
+    ``residual_goal`` with the pump off and some liquid sucked: the liquid must be removed by suction), when the tissue force exceeds ``hard_tissue_force_limit``
     (``"tissue_force_limit"``) and the arm's terminations (``lateral_force_limit``, ``joint_limit``,
     ``singularity``, ``depth_limit``). Truncation at ``horizon_s`` or when the simulation goes unstable.
 
     ## Arguments
     The arm's (``TrocarArm``, see TrocarTeleop-v0; here ``depth_range`` defaults to (0.06, 0.10) m, which keeps
-    the tip 5-11 cm above the organ), ``control_freq`` (50 Hz), ``physics_dt``, ``horizon_s`` (150), ``obs_mode``,
+    the tip 5-11 cm above the organ), ``control_freq`` (50 Hz), ``physics_dt``, ``horizon_s`` (300: the simulated liquid drains towards the nozzle slowly, see the README), ``obs_mode``,
     ``obs_width``/``obs_height`` (84), ``width``/``height`` (feature image size, 640 x 480), ``region`` (polygon
     px or None), ``organ_pose`` (:class:`OrganPose` or None: drawn), ``map_shape`` ((12, 16)), ``max_flow``
     (2e-6 m^3/s), ``suction_rate`` (5e-6 m^3/s), ``suction_radius`` (5e-3 m), ``suction_reach`` (0.015 m),
-``liquid_kwargs`` (LiquidLayer physics; the grid is the organ's 48 x 48), ``pixel_noise_std`` (0.5 px),
+``liquid_kwargs`` (LiquidLayer physics; the grid is the organ's 48 x 48; ``boundary`` defaults to ``"closed"``), ``pixel_noise_std`` (0.5 px),
     ``coverage_goal`` (0.9), ``residual_goal`` (0.1), ``tissue_force_limit`` (1 N), ``hard_tissue_force_limit``
     (5 N), ``contact_threshold`` (0.05 N), ``reward_weights``, ``render_mode``.
     ``reset(options=...)`` accepts ``region``, ``organ_pose``, ``depth``, ``stiffness``.
@@ -152,7 +157,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         *,
         control_freq: float = 50.0,
         physics_dt: float = 0.002,
-        horizon_s: float = 150.0,
+        horizon_s: float = 300.0,
         obs_mode: str = "features",
         obs_width: int = 84,
         obs_height: int = 84,
@@ -209,7 +214,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self.K = self.scope.K
         x0 = self.physics.centre - PATCH_HALF - 0.5 * CELL
         self._X, self._Y = self.physics.vertex_grid()
-        lk = dict(liquid_kwargs or {})
+        lk = {"boundary": "closed", **(liquid_kwargs or {})}
         for fixed in ("heights", "cell_size", "origin"):
             if fixed in lk:
                 raise ValueError(f"liquid_kwargs may not set {fixed!r} (the organ fixes it)")
@@ -436,8 +441,15 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         lq = self.liquid
         return lq.spill_outside(self._region_mask) + lq.liquid_outflow + lq.jet_off_patch + self.jet_missed
 
+    def _in_patient(self) -> float:
+        """Liquid jetted into the patient and not sucked back out (m^3): on the organ patch, drained off it (only
+        with ``boundary="outflow"``) or jetted past it. Nothing leaves the abdomen except through the cannula."""
+        lq = self.liquid
+        return lq.volume() + lq.liquid_outflow + lq.jet_off_patch + self.jet_missed
+
     def _residual(self) -> float:
-        return self.liquid.residual_liquid_fraction()
+        """``residual_liquid``: the fraction of the jetted liquid still in the patient (0 before any irrigation)."""
+        return self._in_patient() / self.jetted if self.jetted > 0 else 0.0
 
     # ------------------------------------------------------------ observation
     def _marker_pixels(self):
@@ -515,7 +527,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         }
 
     def _termination_reason(self, info: dict) -> str:
-        if (not self._finished and self._pump == 0.0 and self.liquid.liquid_in > 0
+        if (not self._finished and self._pump == 0.0 and self.liquid.liquid_sucked > 0
                 and info["coverage"] >= self.coverage_goal and info["residual_liquid"] <= self.residual_goal):
             self._finished = self._just_finished = True
             info["finished"] = True
@@ -532,7 +544,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         finished, self._just_finished = self._just_finished, False
         return {
             "cleaning": info["coverage"] - cov_prev,
-            "residual_liquid": self.liquid.volume() / REF_VOLUME * self.control_dt,
+            "residual_liquid": self._in_patient() / REF_VOLUME * self.control_dt,
             "spill": d_spill / REF_VOLUME,
             "tissue_force": (self._tissue_force / self.tissue_force_limit) ** 2,
             "tissue_suction": abs(self._pump) if self._sucking_tissue else 0.0,

@@ -10,8 +10,8 @@ from surg_envs.metrics.base import EpisodeRecorder
 
 
 class SuctionRecorder(EpisodeRecorder):
-    """Per episode: ``coverage`` (fraction of the region's cells clean at the end), ``residual_liquid`` (liquid on
-    the surface at the end / liquid supplied), ``spill_outside_region`` (at the end: liquid outside the region on the
+    """Per episode: ``coverage`` (fraction of the region's cells clean at the end), ``residual_liquid`` (liquid still in
+    the patient at the end, i.e. jetted and not sucked back, / liquid jetted), ``spill_outside_region`` (at the end: liquid outside the region on the
     surface, drained off the organ or jetted past it, / liquid jetted), ``time_to_finish_s`` (simulated time at which
     the env reported the task finished; None if it never did), ``max_lateral_force_N`` (trocar),
     ``max_tissue_force_N`` (cannula-organ contact), ``cost`` (number of steps with a safety cost), ``success``.

@@ -36,7 +36,7 @@ POSES = {
 }
 METRICS = ("coverage", "residual_liquid", "spill_outside_region", "time_to_finish_s", "max_lateral_force_N",
            "max_tissue_force_N", "cost")
-FRAME_TIMES = (0.0, 15.0, 35.0, 60.0, 100.0)  # s
+FRAME_TIMES = (0.0, 20.0, 40.0, 90.0, 160.0, 260.0)  # s: sweep, end of the sweep, suction
 
 
 def _episode(policy: str, outline, pose, seed: int, horizon_s: float | None, frames: bool) -> tuple[dict, list]:
