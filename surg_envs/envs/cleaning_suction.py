@@ -448,8 +448,9 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         return lq.volume() + lq.liquid_outflow + lq.jet_off_patch + self.jet_missed
 
     def _residual(self) -> float:
-        """``residual_liquid``: the fraction of the jetted liquid still in the patient (0 before any irrigation)."""
-        return self._in_patient() / self.jetted if self.jetted > 0 else 0.0
+        """``residual_liquid``: the fraction of the jetted liquid still in the patient (0 before any irrigation; at most
+        1, which the sum of the volumes may exceed by round-off)."""
+        return min(1.0, self._in_patient() / self.jetted) if self.jetted > 0 else 0.0
 
     # ------------------------------------------------------------ observation
     def _marker_pixels(self):
