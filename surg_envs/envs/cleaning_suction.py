@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.envs.obs_layout import ObsBlock, ObsLayout, symmetric
-from surg_envs.envs.trocar_arm import ARM_KWARGS, REWARD_WEIGHTS, TrocarArm
+from surg_envs.envs.trocar_arm import ARM_KWARGS, RESET_OPTIONS, REWARD_WEIGHTS, TrocarArm
 from surg_envs.geometry import camera as pinhole
 from surg_envs.geometry.polygon import polygon_area, points_in_polygon, validate_polygon
 from surg_envs.models.suction import (
@@ -317,15 +317,8 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self._spot_reading = None
 
     # ------------------------------------------------------------ episode
-    def _settle(self, nstep: int) -> bool:
-        self._reset_warnings()
-        return self._step_physics(nstep)
-
     def _reset_task(self, options: dict) -> None:
-        unknown = set(options) - {"depth", "stiffness", "region", "organ_pose"}
-        if unknown:
-            raise ValueError(f"reset options may only contain 'depth', 'stiffness', 'region' and 'organ_pose', "
-                             f"got {sorted(unknown)}")
+        self._check_reset_options(options, RESET_OPTIONS + ("region", "organ_pose"))
         rng = self.np_random
         self._init_episode_state()
         pose = self._check_pose(options.get("organ_pose", self._fixed_pose), "organ_pose")
@@ -335,7 +328,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self.liquid = LiquidLayer(heights, CELL, self._liquid_origin, suction_radius=self._suction_radius,
                                   suction_rate=self.suction_rate, **self.liquid_kwargs)
         self._hfield_version += 1
-        self.arm.reset(rng, {k: options[k] for k in ("depth", "stiffness") if k in options}, self._settle, self.model)
+        self.arm.reset(rng, {k: options[k] for k in RESET_OPTIONS if k in options}, self._settle, self.model)
         region = options.get("region", self._fixed_region)
         region = self._random_region(rng) if region is None else self._check_region(region, "region")
         self._project_region(region, "region")
