@@ -253,7 +253,8 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
 
     tb = str(run_dir / "tb") if tensorboard else None
     if resume:
-        loaded = ckpt.load_latest_intact(cls, run_dir, normalize=bool(normalize), make_venv=make_venv, tb=tb, device=device,
+        loaded = ckpt.load_latest_intact(cls, run_dir, normalize=bool(normalize), make_venv=make_venv, tb=tb,
+                                         device=device,
                                          final_first=previous.get("status") == "done", log=log)
         if loaded is None:
             raise RunError(f"{run_dir} has no intact checkpoint to resume from"

@@ -43,11 +43,7 @@ def test_bad_input_is_one_line(command, capsys, tmp_path):
     argv, message = CASES[command]
     (tmp_path / "a_file").write_text("")
     argv = [a.replace(BLOCKED, str(tmp_path / "a_file" / "out")) for a in argv]
-    try:
-        code = main(argv)
-    except SystemExit as e:  # argparse
-        code = e.code
-    assert code == 2
+    assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1, err
 
@@ -63,11 +59,7 @@ def test_bad_input_is_one_line(command, capsys, tmp_path):
     (["soak", "--env", "SurgEnvs/Nope-v0"], "unknown env"),
 ])
 def test_more_bad_inputs(argv, message, capsys):
-    try:
-        code = main(argv)
-    except SystemExit as e:
-        code = e.code
-    assert code == 2
+    assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1, err
 

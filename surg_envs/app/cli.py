@@ -337,7 +337,8 @@ def cmd_train_bc(args) -> int:
     if not args.dataset:
         raise CLIError("--algo bc needs --dataset NAMESPACE/NAME-vK (record one with 'surg-envs collect')")
     try:
-        info = train_bc(args.dataset, out=args.out, n_episodes=args.bc_episodes, seed=args.seed,
+        seed = 0 if args.seed is None else args.seed
+        info = train_bc(args.dataset, out=args.out, n_episodes=args.bc_episodes, seed=seed,
                         device=args.device or "auto", overwrite=args.overwrite, progress=not args.quiet,
                         epochs=args.epochs)
         if args.env and args.env != info["env_id"]:
@@ -668,7 +669,10 @@ class DefaultsHelpFormatter(argparse.HelpFormatter):
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # argparse: its one-line error (or --help) is printed; return the status
+        return e.code if isinstance(e.code, int) else 2
     global _CURRENT_ARGS
     _CURRENT_ARGS = args
     try:

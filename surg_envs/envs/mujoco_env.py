@@ -99,7 +99,8 @@ class MujocoTaskEnv(gym.Env):
     Subclasses call ``super().__init__(xml_name, ...)``, set ``self.layout`` (an :class:`ObsLayout`),
     ``self.rewards`` (:class:`RewardTerms`), ``self.horizon_s`` and the spaces, and implement the hooks.
     Every ``info`` carries ``reward_terms``, ``reward_weights``, ``termination_reason``, ``sim_unstable``,
-    ``unstable_reason`` (``""`` unless the step went unstable), ``n_clipped_actions`` and ``is_success`` (True only on the last step of a successful episode), with the same
+    ``unstable_reason`` (``""`` unless the step went unstable), ``n_clipped_actions`` and ``is_success`` (True
+    only on the last step of a successful episode), with the same
     keys at reset, at every step and on an unstable step. A step whose physics goes unstable or leaves its
     physical validity (:meth:`_invalid_reason`) ends the episode (truncated) with the last valid observation,
     ``termination_reason = "sim_unstable"`` and the reward of a terminating step from the last valid state
@@ -187,13 +188,13 @@ class MujocoTaskEnv(gym.Env):
             return self._unstable_step("MuJoCo warning: " + self._warning_text(), t_before)
         self._steps += 1
         invalid = self._invalid_reason()
-        if invalid:
-            return self._unstable_step(invalid, t_before)
         self._after_physics()
         obs = self._observation()
         info = self._info()
         reason = self._termination_reason(info)
         terminated = bool(reason)
+        if invalid and not terminated:  # an env's own termination (e.g. "trocar_closure") is the better flag
+            return self._unstable_step(invalid, t_before)
         terms = self._reward_terms(info, terminated)
         reward = self.rewards.combine(terms)
         if not (math.isfinite(float(obs.sum())) and math.isfinite(reward)):
