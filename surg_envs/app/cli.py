@@ -278,9 +278,8 @@ def cmd_train(args) -> int:
     if args.config and not os.path.isfile(args.config):
         raise CLIError(f"--config {args.config!r}: no such file")
     require_writable(directories=[args.resume or args.out or "runs"])
+    # bad env kwargs fail in train() (check_env_kwargs), in one line, before the run directory exists
     env_kwargs = parse_json_arg("--env-kwargs", args.env_kwargs) if args.env_kwargs is not None else None
-    if env_kwargs is not None and not args.resume:
-        make_env(args.env, env_kwargs).close()  # bad env kwargs fail here, in one line, before any training
     try:
         info = train(args.env, args.algo, config=args.config, seed=args.seed, timesteps=args.timesteps,
                      n_envs=args.n_envs, out=args.out, resume=args.resume, overwrite=args.overwrite,
@@ -671,7 +670,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as e:  # argparse: its one-line error (or --help) is printed; return the status
+    except SystemExit as e:  # argparse's one-line error is printed: return its status (--help/--version exit)
+        if e.code in (0, None):
+            raise
         return e.code if isinstance(e.code, int) else 2
     global _CURRENT_ARGS
     _CURRENT_ARGS = args

@@ -34,6 +34,12 @@ def rss_mb() -> float:
         return peak / 2**20 if sys.platform == "darwin" else peak / 1024
 
 
+def _finite(obs) -> bool:
+    if isinstance(obs, dict):
+        return all(_finite(v) for v in obs.values())
+    return bool(np.all(np.isfinite(obs)))
+
+
 def soak(env_id: str, steps: int, *, policy: str = "random", seed: int = 0, env_kwargs: dict | None = None,
          progress: bool = True, every_s: float = 10.0) -> dict:
     """Run ``steps`` control steps of ``env_id`` under ``policy`` (reset with seed ``seed + episode``)."""
@@ -67,7 +73,7 @@ def soak(env_id: str, steps: int, *, policy: str = "random", seed: int = 0, env_
                 terminated, truncated, info, reward = True, False, {"termination_reason": "exception"}, 0.0
             after = mujoco_warnings()
             counts["mujoco_warnings"] += max(0, after - before)
-            if not np.all(np.isfinite(obs)):
+            if not _finite(obs):
                 counts["nonfinite_observations"] += 1
             elif not env.observation_space.contains(obs):
                 counts["observations_outside_space"] += 1

@@ -75,6 +75,13 @@ def load_model(xml_name: str) -> mujoco.MjModel:
         return mujoco.MjModel.from_xml_path(str(p))
 
 
+def _all_finite(obs) -> bool:
+    """Whether an observation (an array, or a dict of arrays such as pixels + state) holds only finite values."""
+    if isinstance(obs, dict):
+        return all(_all_finite(v) for v in obs.values())
+    return math.isfinite(float(np.sum(obs, dtype=np.float64)))
+
+
 def substeps_for(control_freq: float, physics_dt: float) -> int:
     """Number of physics steps per control step; the control period must be an integer multiple of ``physics_dt``.
 
@@ -172,7 +179,7 @@ class MujocoTaskEnv(gym.Env):
         info = self._info()
         info.update(reward_terms=self.rewards.zero_terms(), reward_weights=dict(self.rewards.weights),
                     termination_reason="", unstable_reason="", n_clipped_actions=self._n_clipped, is_success=False)
-        if not math.isfinite(float(obs.sum())):
+        if not _all_finite(obs):
             raise RuntimeError(f"{type(self).__name__}.reset() produced a non-finite observation; please report "
                                f"this with the env kwargs and seed")
         self._last_obs, self._last_info = obs, info
@@ -197,7 +204,7 @@ class MujocoTaskEnv(gym.Env):
             return self._unstable_step(invalid, t_before)
         terms = self._reward_terms(info, terminated)
         reward = self.rewards.combine(terms)
-        if not (math.isfinite(float(obs.sum())) and math.isfinite(reward)):
+        if not (_all_finite(obs) and math.isfinite(reward)):
             return self._unstable_step("non-finite observation or reward", t_before)
         truncated = False
         if not terminated:
