@@ -39,7 +39,8 @@ def _evaluate_run(env_id, run_dir, episodes, progress):
     from agents.sb3_policy import SB3Policy
 
     def factory(env):
-        return SB3Policy(env.observation_space, env.action_space, run_dir=run_dir, env_id=env_id)
+        return SB3Policy(env.observation_space, env.action_space, env.unwrapped.policy_params(), run_dir=run_dir,
+                         env_id=env_id)
 
     return evaluate(env_id, factory, episodes=episodes, seed=EVAL_SEED, policy_name=f"sb3:{run_dir}",
                     progress=progress, keep_traces=0)

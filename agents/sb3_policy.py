@@ -29,6 +29,10 @@ class SB3Policy(Policy):
 
     Raises ``ValueError`` if the run was trained on another env than the one evaluated, or its observation or
     action space differs.
+
+    A residual run (``run.json`` key ``residual``, :mod:`agents.residual`) rebuilds its base controller from the
+    recorded name and parameters (it needs the env's ``env_params``) and acts with ``base + scale * agent``, as in
+    training.
     """
 
     name = "sb3"
@@ -47,6 +51,14 @@ class SB3Policy(Policy):
                        "device": device}
         # a behaviour-cloning run (algo "bc") saves an ordinary SB3 model of class run["sb3_class"]
         self.model = algo_class(run.get("sb3_class", run["algo"])).load(str(model_path), device=device)
+        self.residual = None
+        if run.get("residual"):
+            from agents.residual import ResidualController, agent_observation_space
+
+            self.residual = ResidualController(run["residual"], env_id, observation_space, action_space,
+                                               env_params)
+            self.params["residual"] = run["residual"]
+            observation_space = agent_observation_space(observation_space, action_space)
         if self.model.observation_space.shape != observation_space.shape:
             raise RunError(f"{run_dir}: the model expects observations of shape {self.model.observation_space.shape}, "
                            f"the env gives {observation_space.shape} (different env kwargs?)")
@@ -56,7 +68,19 @@ class SB3Policy(Policy):
             with open(vn, "rb") as fh:
                 self.normalizer = pickle.load(fh)
 
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        if self.residual is not None:
+            self.residual.reset(seed)
+
     def act(self, observation):
+        if self.residual is not None:
+            a_base = self.residual.base_action(observation)
+            return self.residual.combine(a_base, self._agent_act(self.residual.agent_observation(observation,
+                                                                                                 a_base)))
+        return self._agent_act(observation)
+
+    def _agent_act(self, observation):
         obs = np.asarray(observation, dtype=np.float32)[None]
         if self.normalizer is not None:
             obs = self.normalizer.normalize_obs(obs)

@@ -36,13 +36,22 @@ def _versions() -> dict:
     return {"versions": package_versions(), "machine": machine_info()}
 
 
-def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path):
+def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path,
+               residual: dict | None = None):
     from stable_baselines3.common.env_util import make_vec_env
 
     import surg_envs  # noqa: F401  (registers the ids)
 
     monitor_dir.mkdir(parents=True, exist_ok=True)
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs), monitor_dir=str(monitor_dir))
+    wrapper = dict(wrapper_class=_residual_wrapper, wrapper_kwargs={"spec": residual}) if residual else {}
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs), monitor_dir=str(monitor_dir),
+                        **wrapper)
+
+
+def _residual_wrapper(env, spec):
+    from agents.residual import ResidualWrapper
+
+    return ResidualWrapper(env, spec)
 
 
 def _learning_rate(value):
@@ -121,11 +130,13 @@ def read_run(run_dir: str | Path) -> dict:
 def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, timesteps: int | None = None,
           n_envs: int | None = None, out: str | None = None, resume: str | None = None, overwrite: bool = False,
           env_kwargs: dict | None = None, checkpoint_freq: int | None = None, progress: bool = True,
-          tensorboard: bool = True, device: str | None = None) -> dict:
+          tensorboard: bool = True, device: str | None = None, residual: dict | None = None) -> dict:
     """Train (or resume) and return the run's ``run.json`` content.
 
     ``device``: ``auto``, ``cpu`` or ``cuda`` (None: the config's ``device:``, else ``auto``); the one used is
-    recorded in ``run.json``. On-policy algorithms train whole rollouts (``n_steps`` x ``n_envs``), so
+    recorded in ``run.json``. ``residual``: a :func:`agents.residual.residual_spec` record: the agent learns a
+    correction to that reference controller's action (:mod:`agents.residual`); recorded in ``run.json`` and
+    ``config.yml``. On-policy algorithms train whole rollouts (``n_steps`` x ``n_envs``), so
     ``timesteps_done`` may exceed the target; ``run.json`` and the returned record hold the steps trained."""
     import torch
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
@@ -147,6 +158,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
         hp, source = dict(saved["hyperparameters"]), saved["source_config"]
         env_kwargs = saved["env_kwargs"]
         seed = saved["seed"]
+        residual = saved.get("residual")
         target = int(timesteps or previous["target_timesteps"])
     else:
         if (run_dir / "run.json").exists():
@@ -157,6 +169,8 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
         hp, source = load_hyperparameters(algo, env_id, config)
         source = str(source)
         env_kwargs = dict(env_kwargs or {})
+        if residual:  # the env kwargs the base controller needs (e.g. privileged=True), the user's win
+            env_kwargs = {**residual.get("env_kwargs", {}), **env_kwargs}
         check_env_kwargs(env_id, env_kwargs)  # before the run directory exists
         target = int(timesteps or hp["n_timesteps"])
         if n_envs is not None:
@@ -174,7 +188,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
     policy_kwargs = parse_policy_kwargs(work.pop("policy_kwargs", None))
     device = resolve_device(device or work.pop("device", None) or "auto")
     work.pop("device", None)
-    venv = _make_venv(env_id, workers, seed, env_kwargs, run_dir / "monitor")
+    venv = _make_venv(env_id, workers, seed, env_kwargs, run_dir / "monitor", residual)
     action_noise = _action_noise(work, venv)
     if "learning_rate" in work:
         work["learning_rate"] = _learning_rate(work["learning_rate"])
@@ -203,9 +217,11 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int = 0, t
                     policy_kwargs=policy_kwargs or None, **kwargs)
     with open(run_dir / "config.yml", "w") as fh:
         yaml.safe_dump({"env_id": env_id, "algo": algo, "seed": seed, "timesteps": target, "env_kwargs": env_kwargs,
-                        "hyperparameters": used, "source_config": source}, fh, sort_keys=False)
+                        "hyperparameters": used, "source_config": source,
+                        **({"residual": residual} if residual else {})}, fh, sort_keys=False)
     info = {"env_id": env_id, "algo": algo, "seed": seed, "target_timesteps": target, "status": "running",
-            "timesteps_done": int(model.num_timesteps), "device": device, **_versions()}
+            "timesteps_done": int(model.num_timesteps), "device": device, **_versions(),
+            **({"residual": residual} if residual else {})}
     (run_dir / "run.json").write_text(json.dumps(info, indent=2))
     freq = checkpoint_freq or max(100, target // 10)
     callbacks = CallbackList([

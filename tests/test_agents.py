@@ -1,8 +1,8 @@
 """SB3 training from the zoo configs, resume, evaluation as a policy, bad input, and a learning check."""
 
 import json
+from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -113,25 +113,57 @@ def test_every_configured_env_is_registered_and_configs_validate():
             load_hyperparameters(algo, env_id)  # raises if missing or malformed
 
 
-def test_ppo_clearly_beats_random_on_trocar(tmp_path):
-    """A learning test (about a minute on 2 cores): PPO's episode return and lateral force beat the random
-    policy's on TrocarTeleop-v0."""
-    env_kwargs = {"horizon_s": 5.0}
-    out = tmp_path / "ppo"
-    train(ENV_ID, "ppo", timesteps=60_000, out=str(out), env_kwargs=env_kwargs, progress=False, tensorboard=False)
-    from agents.sb3_policy import SB3Policy
-    from baselines.registry import make_policy
+LEARN_ENV = "SurgEnvs/TrocarTeleop-v1"
+# a 2 s insertion-tracking task: the surgeon commands a sine insertion speed (5 mm/s amplitude, 2 s period) and no
+# rotation; tracking weighs -5 (an untracked command costs 0.625 per step), so holding still scores
+# 200 x (1 - 0.625) = 75 and perfect tracking 200. Small rotation limits keep exploration from dragging the port.
+LEARN_KWARGS = {"horizon_s": 2.0, "command_profile": "sine", "command_amplitude": [0.005, 0.0, 0.0, 0.0],
+                "command_period_s": 2.0, "max_linear_velocity": 0.01, "max_angular_velocity": 0.02,
+                "reward_weights": {"tracking": -5.0}}
+LEARN_THRESHOLD = 120.0
 
-    ppo = evaluate(ENV_ID, lambda env: SB3Policy(env.observation_space, env.action_space, run_dir=str(out),
-                                                 env_id=ENV_ID),
-                   episodes=3, seed=100, env_kwargs=env_kwargs, progress=False, keep_traces=0)
-    rnd = evaluate(ENV_ID, lambda env: make_policy("random", ENV_ID, env.observation_space, env.action_space),
-                   episodes=3, seed=100, env_kwargs=env_kwargs, progress=False, keep_traces=0)
-    r_ppo, r_rnd = ppo["aggregate"]["episode_return"]["mean"], rnd["aggregate"]["episode_return"]["mean"]
-    f_ppo, f_rnd = (ppo["aggregate"]["rms_lateral_force_N"]["mean"], rnd["aggregate"]["rms_lateral_force_N"]["mean"])
-    assert r_ppo > r_rnd + 0.5 * abs(r_rnd), (r_ppo, r_rnd)
-    assert f_ppo < 0.5 * f_rnd, (f_ppo, f_rnd)
-    assert np.isfinite(r_ppo)
+
+def test_ppo_learns_insertion_tracking_on_trocar(tmp_path):
+    """A learning test that fails for an untrained PPO and for holding still (about a minute on 2 cores).
+
+    Config ``tests/data/ppo_learning_trocar.yml`` (20k steps, 4 envs x 128-step rollouts, ``log_std_init=-1``) on
+    TrocarTeleop-v1 with ``LEARN_KWARGS``. Measured (mean return over 4 evaluation episodes, seeds 100+):
+    zero policy 75.0, untrained PPO (deterministic, seeds 2 and 3) 75.0 and 74.9; trained PPO seeds 0-3:
+    184.2, 180.8, 168.3, 151.0 (about 55 s of training each on this 2-core machine while loaded); ``hybrid_ls``
+    197. The threshold 120 sits between: holding still cannot pass it, a PPO that learned to follow the
+    insertion command passes it with margin. Negative results from the lead's first try: with the default
+    angular limit (0.35 rad/s) exploration in rotation drags the port and PPO stayed at or below the zero policy
+    at 20-40k steps."""
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    from agents.sb3_policy import SB3Policy
+    from agents.zoo_config import parse_policy_kwargs
+    from baselines.registry import make_policy
+    from surg_envs.policy import Policy
+
+    config = Path(__file__).parent / "data" / "ppo_learning_trocar.yml"
+    out = tmp_path / "ppo"
+
+    def ret(factory):
+        r = evaluate(LEARN_ENV, factory, episodes=3, seed=100, env_kwargs=LEARN_KWARGS, progress=False,
+                     keep_traces=0)
+        return r["aggregate"]["episode_return"]["mean"]
+
+    untrained = PPO("MlpPolicy", gym.make(LEARN_ENV, **LEARN_KWARGS), seed=0,
+                    policy_kwargs=parse_policy_kwargs(yaml.safe_load(config.read_text())[LEARN_ENV]["policy_kwargs"]))
+
+    class Untrained(Policy):
+        def act(self, obs):
+            return untrained.predict(obs[None], deterministic=True)[0][0]
+
+    r_zero = ret(lambda env: make_policy("zero", LEARN_ENV, env.observation_space, env.action_space))
+    r_untrained = ret(lambda env: Untrained(env.observation_space, env.action_space))
+    train(LEARN_ENV, "ppo", config=str(config), seed=0, out=str(out), env_kwargs=LEARN_KWARGS, progress=False,
+          tensorboard=False)
+    r_ppo = ret(lambda env: SB3Policy(env.observation_space, env.action_space, run_dir=str(out), env_id=LEARN_ENV))
+    assert r_zero < LEARN_THRESHOLD and r_untrained < LEARN_THRESHOLD, (r_zero, r_untrained)
+    assert r_ppo > LEARN_THRESHOLD, (r_ppo, r_zero, r_untrained)
 
 
 def test_benchmark_writes_table_json_and_curves(tmp_path, capsys):

@@ -88,8 +88,8 @@ def policy_factory(name: str, env_id: str, policy_kwargs: dict):
 
         def make_sb3(env):
             try:
-                return SB3Policy(env.observation_space, env.action_space, run_dir=run_dir, env_id=env_id,
-                                 device=device)
+                return SB3Policy(env.observation_space, env.action_space, env.unwrapped.policy_params(),
+                                 run_dir=run_dir, env_id=env_id, device=device)
             except ValueError as e:
                 raise CLIError(str(e)) from None
 
@@ -211,6 +211,8 @@ def cmd_train(args) -> int:
     from agents.train import train
     from agents.zoo_config import ALGOS
 
+    if args.algo == "bc" and getattr(args, "residual_on", None):
+        raise CLIError("--residual-on is for ppo, sac and td3, not bc")
     if args.algo == "bc":
         return cmd_train_bc(args)
     if args.dataset:
@@ -224,11 +226,12 @@ def cmd_train(args) -> int:
         v = getattr(args, name)
         if v is not None and v < 1:
             raise CLIError(f"--{name.replace('_', '-')} must be a positive integer, got {v}")
+    residual = residual_arg(args)
     try:
         info = train(args.env, args.algo, config=args.config, seed=args.seed, timesteps=args.timesteps,
                      n_envs=args.n_envs, out=args.out, resume=args.resume, overwrite=args.overwrite,
                      env_kwargs=parse_json_arg("--env-kwargs", args.env_kwargs), progress=not args.quiet,
-                     device=args.device)
+                     device=args.device, residual=residual)
     except ValueError as e:
         raise CLIError(str(e)) from None
     extra = ""
@@ -241,6 +244,29 @@ def cmd_train(args) -> int:
     write_zoo_copy(args, info)
     print(f"evaluate it with: surg-envs evaluate --env {info['env_id']} --policy sb3:{info['run_dir']}")
     return 0
+
+
+def residual_arg(args) -> dict | None:
+    """``--residual-on POLICY [--residual-scale S] [--residual-policy-kwargs JSON]`` -> the residual record
+    (agents/residual.py), with one-line errors for an unknown base or one that does not drive the env."""
+    if not getattr(args, "residual_on", None):
+        if getattr(args, "residual_policy_kwargs", None):
+            raise CLIError("--residual-policy-kwargs needs --residual-on POLICY")
+        return None
+    if args.resume:
+        raise CLIError("--residual-on is not for --resume: a resumed run keeps the residual base it was started with")
+    from agents.residual import DEFAULT_SCALE, residual_spec
+
+    scale = DEFAULT_SCALE if args.residual_scale is None else args.residual_scale
+    try:
+        spec = residual_spec(args.env, args.residual_on, parse_json_arg("--residual-policy-kwargs",
+                                                                        args.residual_policy_kwargs), scale)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    if not args.quiet:
+        print(f"[train] residual agent on {spec['policy']} (params {spec['params']}): action = clip(base + "
+              f"{spec['scale']:g} x agent)", file=sys.stderr, flush=True)
+    return spec
 
 
 def require_matplotlib(what: str) -> None:
@@ -470,6 +496,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"),
                    help="torch device (default: the config's device:, else auto = cuda if available)")
+    p.add_argument("--residual-on", default=None, metavar="POLICY",
+                   help="residual RL: the agent's action (scaled) is added to this reference controller's")
+    p.add_argument("--residual-scale", type=float, default=None,
+                   help="largest residual correction, as a fraction of the action range (default 0.1)")
+    p.add_argument("--residual-policy-kwargs", default=None, help="JSON object of the base controller's parameters")
     p.add_argument("--dataset", default=None, help="Minari dataset id for --algo bc")
     p.add_argument("--bc-episodes", type=int, default=None, help="bc: use the dataset's first N episodes (all)")
     p.add_argument("--epochs", type=int, default=None, help="bc: passes over the data (agents/bc.py default)")
