@@ -11,6 +11,7 @@ from datetime import datetime, timezone
 
 import numpy as np
 
+from agents.stats import add_statistics, attach_curve_bands, draw_bands
 from agents.train import learning_curve, train
 from agents.zoo_config import ConfigError, load_budget, load_hyperparameters
 from baselines import registry
@@ -82,8 +83,10 @@ def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir
                              "curve": {"steps": curve[0].tolist(), "episode_return": curve[1].tolist()}})
             entry["agents"][algo] = {"timesteps": steps, "runs": runs, "aggregate": _across_seeds(runs, env_id)}
         results["envs"][env_id] = entry
+        attach_curve_bands(entry, log)
         _plot_curves(env_id, entry, os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png"))
-    paths = write_record(out_dir, "results", results, markdown(results))
+    stats_md = add_statistics(results, log)  # rliable IQM, CIs, optimality gap, P(improvement)
+    paths = write_record(out_dir, "results", results, markdown(results) + stats_md)
     for env_id in envs:
         paths[f"curve {env_id}"] = os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png")
     return paths
@@ -137,7 +140,8 @@ def _plot_curves(env_id, entry, path) -> None:
             if ret.size:
                 k = max(1, min(10, ret.size // 5))
                 smooth = np.convolve(ret, np.ones(k) / k, mode="valid")
-                ax.plot(steps[k - 1:], smooth, color=f"C{i}", alpha=0.8, label=algo if j == 0 else None)
+                ax.plot(steps[k - 1:], smooth, color=f"C{i}", alpha=0.3, lw=0.7, label=algo if j == 0 else None)
+    draw_bands(ax, entry)
     for j, (name, r) in enumerate(entry["reference"].items()):
         agg = r["aggregate"].get("episode_return")
         if agg:
