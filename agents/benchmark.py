@@ -47,9 +47,30 @@ def _evaluate_run(env_id, run_dir, episodes, progress):
                     progress=progress, keep_traces=0)
 
 
-def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir: str = "benchmark",
-                  episodes: int = 5, progress: bool = True, timesteps: int | None = None) -> dict[str, str]:
+def benchmark_run(env_id, algo, seed, steps, run_dir, episodes, progress, log=None) -> dict:
+    """Train and evaluate one (env, algo, seed) run: its record in ``results.json`` (run by the executor,
+    ``agents/executors.py``, in this process or as a Ray task)."""
+    log = log or (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
+    log(f"[benchmark] {env_id}: training {algo} seed {seed} for {steps:,} steps -> {run_dir}")
+    info = train(env_id, algo, seed=seed, timesteps=steps, out=run_dir, overwrite=True, progress=progress,
+                 tensorboard=True)
+    res = _evaluate_run(env_id, run_dir, episodes, progress)
+    curve = learning_curve(run_dir)
+    return {"seed": seed, "run_dir": run_dir, "timesteps": info["timesteps_done"],
+            "device": info.get("device"),
+            "train_wall_time_s": info["wall_time_s"], "steps_per_s": info["steps_per_s"],
+            "aggregate": res["aggregate"],
+            "curve": {"steps": curve[0].tolist(), "episode_return": curve[1].tolist()}}
+
+
+def run_benchmark(envs, algos, *, seeds: int = 5, budget: str = "small", out_dir: str = "benchmark",
+                  episodes: int = 5, progress: bool = True, timesteps: int | None = None, executor: str = "local",
+                  address: str | None = None) -> dict[str, str]:
+    """``executor``: ``local`` or ``ray`` (``address``: an existing Ray cluster), see ``agents/executors.py``."""
+    from agents.executors import RunJob, gather_all, make_executor
+
     log = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
+    runner = make_executor(executor, log, address)  # a bad executor or unreachable address fails before any work
     os.makedirs(out_dir, exist_ok=True)
     results = {"created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "budget": budget,
                "seeds": seeds, "episodes": episodes, "versions": package_versions(), "machine": machine_info(),
@@ -68,21 +89,20 @@ def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir
                 log(f"[benchmark] {env_id}: skipping {algo}: {e}")
                 continue
             steps = int(timesteps or load_budget(budget, env_id, algo, hp))
-            runs = []
-            for seed in range(seeds):
-                run_dir = os.path.join(out_dir, "runs", f"{env_id.split('/')[-1]}_{algo}_s{seed}")
-                log(f"[benchmark] {env_id}: training {algo} seed {seed} for {steps:,} steps -> {run_dir}")
-                info = train(env_id, algo, seed=seed, timesteps=steps, out=run_dir, overwrite=True, progress=progress,
-                             tensorboard=True)
-                res = _evaluate_run(env_id, run_dir, episodes, progress)
-                curve = learning_curve(run_dir)
-                runs.append({"seed": seed, "run_dir": run_dir, "timesteps": info["timesteps_done"],
-                             "device": info.get("device"),
-                             "train_wall_time_s": info["wall_time_s"], "steps_per_s": info["steps_per_s"],
-                             "aggregate": res["aggregate"],
-                             "curve": {"steps": curve[0].tolist(), "episode_return": curve[1].tolist()}})
-            entry["agents"][algo] = {"timesteps": steps, "runs": runs, "aggregate": _across_seeds(runs, env_id)}
+            runs = [runner.submit(RunJob(env_id, algo, seed, steps, os.path.join(
+                out_dir, "runs", f"{env_id.split('/')[-1]}_{algo}_s{seed}"), episodes, progress))
+                for seed in range(seeds)]  # local: trained now; ray: running as tasks, gathered below
+            entry["agents"][algo] = {"timesteps": steps, "runs": runs}
         results["envs"][env_id] = entry
+    try:
+        agents = [a for e in results["envs"].values() for a in e["agents"].values()]
+        for a, runs in zip(agents, gather_all(runner, [a["runs"] for a in agents])):
+            a["runs"] = runs
+    finally:
+        runner.close()
+    for env_id, entry in results["envs"].items():
+        for a in entry["agents"].values():
+            a["aggregate"] = _across_seeds(a["runs"], env_id)
         attach_curve_bands(entry, log)
         _plot_curves(env_id, entry, os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png"))
     stats_md = add_statistics(results, log)  # rliable IQM, CIs, optimality gap, P(improvement)

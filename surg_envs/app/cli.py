@@ -378,7 +378,8 @@ def cmd_benchmark(args) -> int:
         raise CLIError("--seeds and --episodes must be positive integers")
     try:
         paths = run_benchmark(envs, algos, seeds=args.seeds, budget=args.budget, out_dir=args.out,
-                              episodes=args.episodes, progress=not args.quiet, timesteps=args.timesteps)
+                              episodes=args.episodes, progress=not args.quiet, timesteps=args.timesteps,
+                              executor=args.executor, address=args.address)
     except ValueError as e:
         raise CLIError(str(e)) from None
     print(open(paths["table"]).read())
@@ -529,12 +530,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("benchmark", help="reference controllers vs trained agents over seeds: table, JSON, curves")
     p.add_argument("--envs", nargs="*", default=None)
     p.add_argument("--algos", nargs="*", default=None, help="ppo sac td3 (default: all)")
-    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--seeds", type=int, default=5, help="training seeds per env and algorithm (default 5)")
     p.add_argument("--budget", choices=("small", "full"), default="small")
     p.add_argument("--timesteps", type=int, default=None, help="override the budget (env steps per run)")
     p.add_argument("--episodes", type=int, default=5, help="evaluation episodes per policy")
     p.add_argument("--out", default="benchmark", help="output directory")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="where the runs train: this process, or Ray tasks (needs the cluster extra)")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="--executor ray: an existing Ray cluster (HOST:PORT, ray://HOST:PORT, auto); default: "
+                        "a local Ray")
     p.add_argument("--bc-episodes", type=int, nargs="*", default=None, metavar="N",
                    help="also clone each env's reference from N demonstration episodes (e.g. 1 10 100)")
     p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"), help="torch device (default: auto)")
