@@ -68,10 +68,10 @@ def test_normalisation_and_comparison_against_each_reference():
 
 
 def test_curve_band_follows_the_seeds():
-    runs = _runs([100, 110, 120, 130, 140])
+    runs = _runs([100, 110, 120, 130, 1000])
     band = curve_band(runs)
     assert band["n_seeds"] == 5 and len(band["steps"]) == 50
     low, mid, high = (np.array(band[k]) for k in ("low", "iqm", "high"))
     assert np.all(low <= mid + 1e-9) and np.all(mid <= high + 1e-9)
-    assert mid[-1] > 100 and mid[0] < 50  # the curve rises as the runs' curves do
+    assert mid[0] < 50 < 100 < mid[-1] < 130  # rises as the runs do; the IQM ignores the 1000 outlier seed
     assert curve_band(runs[:1]) is None
