@@ -12,6 +12,7 @@ from datetime import datetime, timezone
 import numpy as np
 
 from agents.run_files import RunError, read_run
+from agents.stats import add_statistics, attach_curve_bands, draw_bands
 from agents.train import learning_curve, train
 from agents.zoo_config import ConfigError, load_budget, load_hyperparameters
 from baselines import registry
@@ -40,7 +41,8 @@ def _evaluate_run(env_id, run_dir, episodes, progress):
     from agents.sb3_policy import SB3Policy
 
     def factory(env):
-        return SB3Policy(env.observation_space, env.action_space, run_dir=run_dir, env_id=env_id)
+        return SB3Policy(env.observation_space, env.action_space, env.unwrapped.policy_params(), run_dir=run_dir,
+                         env_id=env_id)
 
     return evaluate(env_id, factory, episodes=episodes, seed=EVAL_SEED, policy_name=f"sb3:{run_dir}",
                     progress=progress, keep_traces=0)
@@ -65,12 +67,33 @@ def _train_or_reuse(env_id, algo, seed, steps, run_dir, overwrite, progress, log
                  tensorboard=True, log=log)
 
 
-def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir: str = "benchmark",
-                  episodes: int = 5, progress: bool = True, timesteps: int | None = None,
-                  overwrite: bool = False) -> dict[str, str]:
+def benchmark_run(env_id, algo, seed, steps, run_dir, episodes, progress, overwrite=False, log=None) -> dict:
+    """Train and evaluate one (env, algo, seed) run: its record in ``results.json`` (run by the executor,
+    ``agents/executors.py``, in this process or as a Ray task)."""
+    log = log or ((lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None))
+    log(f"[benchmark] {env_id}: training {algo} seed {seed} for {steps:,} steps -> {run_dir}")
+    info = _train_or_reuse(env_id, algo, seed, steps, run_dir, overwrite, progress, log)
+    res = _evaluate_run(env_id, run_dir, episodes, progress)
+    curve = learning_curve(run_dir)
+    return {"seed": seed, "run_dir": run_dir, "timesteps": info["timesteps_done"],
+            "device": info.get("device"),
+            "train_wall_time_s": info["wall_time_s"], "steps_per_s": info.get("steps_per_s"),
+            "aggregate": res["aggregate"],
+            "curve": {"steps": curve[0].tolist(), "episode_return": curve[1].tolist()}}
+
+
+def run_benchmark(envs, algos, *, seeds: int = 5, budget: str = "small", out_dir: str = "benchmark",
+                  episodes: int = 5, progress: bool = True, timesteps: int | None = None, executor: str = "local",
+                  address: str | None = None, overwrite: bool = False) -> dict[str, str]:
+    """``executor``: ``local`` or ``ray`` (``address``: an existing Ray cluster), see ``agents/executors.py``.
+    A finished run in a run directory is reused, an unfinished one resumed; another run there is replaced only
+    with ``overwrite``."""
     if timesteps is not None and (isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1):
         raise RunError(f"timesteps must be a positive integer, got {timesteps!r}")
+    from agents.executors import RunJob, gather_all, make_executor
+
     log = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
+    runner = make_executor(executor, log, address)  # a bad executor or unreachable address fails before any work
     os.makedirs(out_dir, exist_ok=True)
     results = {"created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "budget": budget,
                "seeds": seeds, "episodes": episodes, "versions": package_versions(), "machine": machine_info(),
@@ -88,23 +111,25 @@ def run_benchmark(envs, algos, *, seeds: int = 3, budget: str = "small", out_dir
             except ConfigError as e:
                 log(f"[benchmark] {env_id}: skipping {algo}: {e}")
                 continue
-            steps = int(timesteps if timesteps is not None else load_budget(budget, env_id, algo, hp))
-            runs = []
-            for seed in range(seeds):
-                run_dir = os.path.join(out_dir, "runs", f"{env_id.split('/')[-1]}_{algo}_s{seed}")
-                log(f"[benchmark] {env_id}: training {algo} seed {seed} for {steps:,} steps -> {run_dir}")
-                info = _train_or_reuse(env_id, algo, seed, steps, run_dir, overwrite, progress, log)
-                res = _evaluate_run(env_id, run_dir, episodes, progress)
-                curve = learning_curve(run_dir)
-                runs.append({"seed": seed, "run_dir": run_dir, "timesteps": info["timesteps_done"],
-                             "device": info.get("device"),
-                             "train_wall_time_s": info["wall_time_s"], "steps_per_s": info.get("steps_per_s"),
-                             "aggregate": res["aggregate"],
-                             "curve": {"steps": curve[0].tolist(), "episode_return": curve[1].tolist()}})
-            entry["agents"][algo] = {"timesteps": steps, "runs": runs, "aggregate": _across_seeds(runs, env_id)}
+            steps = int(timesteps or load_budget(budget, env_id, algo, hp))
+            runs = [runner.submit(RunJob(env_id, algo, seed, steps, os.path.join(
+                out_dir, "runs", f"{env_id.split('/')[-1]}_{algo}_s{seed}"), episodes, progress, overwrite))
+                for seed in range(seeds)]  # local: trained now; ray: running as tasks, gathered below
+            entry["agents"][algo] = {"timesteps": steps, "runs": runs}
         results["envs"][env_id] = entry
+    try:
+        agents = [a for e in results["envs"].values() for a in e["agents"].values()]
+        for a, runs in zip(agents, gather_all(runner, [a["runs"] for a in agents])):
+            a["runs"] = runs
+    finally:
+        runner.close()
+    for env_id, entry in results["envs"].items():
+        for a in entry["agents"].values():
+            a["aggregate"] = _across_seeds(a["runs"], env_id)
+        attach_curve_bands(entry, log)
         _plot_curves(env_id, entry, os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png"))
-    paths = write_record(out_dir, "results", results, markdown(results))
+    stats_md = add_statistics(results, log)  # rliable IQM, CIs, optimality gap, P(improvement)
+    paths = write_record(out_dir, "results", results, markdown(results) + stats_md)
     for env_id in envs:
         paths[f"curve {env_id}"] = os.path.join(out_dir, f"curve_{env_id.split('/')[-1]}.png")
     return paths
@@ -171,7 +196,8 @@ def _plot_curves(env_id, entry, path) -> None:
             if ret.size:
                 k = max(1, min(10, ret.size // 5))
                 smooth = np.convolve(ret, np.ones(k) / k, mode="valid")
-                ax.plot(steps[k - 1:], smooth, color=f"C{i}", alpha=0.8, label=algo if j == 0 else None)
+                ax.plot(steps[k - 1:], smooth, color=f"C{i}", alpha=0.3, lw=0.7, label=algo if j == 0 else None)
+    draw_bands(ax, entry)
     for j, (name, r) in enumerate(entry["reference"].items()):
         agg = r["aggregate"].get("episode_return")
         if agg:

@@ -40,9 +40,11 @@ def _versions() -> dict:
 VEC_KINDS = ("dummy", "subproc", "native")
 
 
-def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path, vec: str = "dummy"):
-    """The training envs: SB3's ``DummyVecEnv`` or ``SubprocVecEnv`` of Monitor-wrapped single envs, or the env's
-    native vector env through :class:`agents.vec_adapter.NativeVecEnv` with a ``VecMonitor``."""
+def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path, vec: str = "dummy",
+               residual: dict | None = None):
+    """The training envs: SB3's ``DummyVecEnv`` or ``SubprocVecEnv`` of Monitor-wrapped single envs (each in a
+    :class:`agents.residual.ResidualWrapper` for a residual run), or the env's native vector env through
+    :class:`agents.vec_adapter.NativeVecEnv` with a ``VecMonitor``."""
     from stable_baselines3.common.env_util import make_vec_env
 
     import surg_envs  # noqa: F401  (registers the ids)
@@ -52,15 +54,25 @@ def _make_venv(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_di
     if vec not in VEC_KINDS:
         raise ValueError(f"vec must be one of {list(VEC_KINDS)}, got {vec!r}")
     monitor_dir.mkdir(parents=True, exist_ok=True)
+    if vec == "native" and residual:
+        raise ValueError("a residual run trains on single envs: --vec native does not take --residual-on")
     if vec == "native":
         from agents.vec_adapter import make_native_vec_env
 
         venv = VecMonitor(make_native_vec_env(env_id, n_envs, seed, env_kwargs), str(monitor_dir / "native"))
     else:
+        wrapper = dict(wrapper_class=_residual_wrapper, wrapper_kwargs={"spec": residual}) if residual else {}
         venv = make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=dict(env_kwargs),
-                            monitor_dir=str(monitor_dir), vec_env_cls=SubprocVecEnv if vec == "subproc" else None)
+                            monitor_dir=str(monitor_dir), vec_env_cls=SubprocVecEnv if vec == "subproc" else None,
+                            **wrapper)
     # a NaN action must fail here, with a message, not kill a SubprocVecEnv worker (EOFError, then close() hangs)
     return VecCheckNan(venv, raise_exception=True, check_inf=True)
+
+
+def _residual_wrapper(env, spec):
+    from agents.residual import ResidualWrapper
+
+    return ResidualWrapper(env, spec)
 
 
 def _learning_rate(value):
@@ -187,7 +199,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
           resume: str | None = None, overwrite: bool = False, env_kwargs: dict | None = None,
           checkpoint_freq: int | None = None, keep_checkpoints: int | None = ckpt.DEFAULT_KEEP,
           progress: bool = True, tensorboard: bool = True, log=None, device: str | None = None,
-          vec: str | None = None) -> dict:
+          vec: str | None = None, residual: dict | None = None) -> dict:
     """Train (or resume) and return the run's ``run.json`` content (plus ``run_dir``).
 
     ``device``: ``auto``, ``cpu`` or ``cuda`` (None: the config's ``device:``, else ``auto``); the one used is
@@ -197,6 +209,8 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
     ``seed`` defaults to 0 for a new run; on ``resume`` every argument left ``None`` comes from the run, and one
     that differs from it is refused (``RunError``). ``keep_checkpoints``: how many checkpoints to keep (None: all).
     ``vec``: ``dummy`` (default), ``subproc`` or ``native`` (the env's native vector env, :mod:`agents.vec_adapter`).
+    ``residual``: a :func:`agents.residual.residual_spec` record: the agent learns a correction to that reference
+    controller's action (:mod:`agents.residual`); recorded in ``run.json`` and ``config.yml`` and kept on resume.
     """
     import torch
     from stable_baselines3.common.callbacks import CallbackList
@@ -229,6 +243,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
         hp, source = dict(saved["hyperparameters"]), saved["source_config"]
         env_kwargs, seed = saved["env_kwargs"] or {}, int(saved["seed"])
         vec = vec or saved.get("vec", "dummy")
+        residual = saved.get("residual")
         target = int(timesteps or previous.get("target_timesteps") or hp["n_timesteps"])
         done_steps = int(previous.get("timesteps_done", 0))
         if previous.get("status") == "done" and target <= done_steps:
@@ -245,6 +260,8 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
         hp, source = load_hyperparameters(algo, env_id, config)
         source = str(source)
         env_kwargs = dict(env_kwargs or {})
+        if residual:  # the env kwargs the base controller needs (e.g. privileged=True), the user's win
+            env_kwargs = {**residual.get("env_kwargs", {}), **env_kwargs}
         check_env_kwargs(env_id, env_kwargs)  # before the run directory exists
         target = int(timesteps or hp["n_timesteps"])
         if n_envs is not None:
@@ -266,7 +283,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
     vec = vec or "dummy"
 
     def make_venv():
-        return _make_venv(env_id, workers, seed, env_kwargs, segment, vec)
+        return _make_venv(env_id, workers, seed, env_kwargs, segment, vec, residual)
 
     tb = str(run_dir / "tb") if tensorboard else None
     if resume:
@@ -297,13 +314,14 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
         with open(run_dir / "config.yml", "w") as fh:
             yaml.safe_dump({"env_id": env_id, "algo": algo, "seed": seed, "timesteps": target,
                             "env_kwargs": env_kwargs, "hyperparameters": used, "source_config": source,
-                            "vec": vec}, fh,
+                            "vec": vec, **({"residual": residual} if residual else {})}, fh,
                            sort_keys=False)
     wall_before = float((previous or {}).get("wall_time_s", 0.0))
     t0 = time.perf_counter()
     info = {"env_id": env_id, "algo": algo, "seed": seed, "target_timesteps": target, "status": "running",
             "timesteps_done": int(model.num_timesteps), "wall_time_s": wall_before,
-            "segments": int((previous or {}).get("segments", 0)) + 1, "device": device, **_versions()}
+            "segments": int((previous or {}).get("segments", 0)) + 1, "device": device,
+            **({"residual": residual} if residual else {}), **_versions()}
 
     def record(m=None, **extra):
         info.update(timesteps_done=int((m or model).num_timesteps), wall_time_s=wall_before + time.perf_counter() - t0,

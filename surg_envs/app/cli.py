@@ -137,8 +137,8 @@ def policy_factory(name: str, env_id: str, policy_kwargs: dict):
 
         def make_sb3(env):
             try:
-                return SB3Policy(env.observation_space, env.action_space, run_dir=run_dir, env_id=env_id,
-                                 device=device)
+                return SB3Policy(env.observation_space, env.action_space, env.unwrapped.policy_params(),
+                                 run_dir=run_dir, env_id=env_id, device=device)
             except ValueError as e:
                 raise CLIError(str(e)) from None
 
@@ -263,6 +263,8 @@ def cmd_train(args) -> int:
     from agents.train import train
     from agents.zoo_config import ALGOS
 
+    if args.algo == "bc" and getattr(args, "residual_on", None):
+        raise CLIError("--residual-on is for ppo, sac and td3, not bc")
     if args.algo == "bc":
         return cmd_train_bc(args)
     if args.dataset:
@@ -279,13 +281,14 @@ def cmd_train(args) -> int:
     if args.config and not os.path.isfile(args.config):
         raise CLIError(f"--config {args.config!r}: no such file")
     require_writable(directories=[args.resume or args.out or "runs"])
+    residual = residual_arg(args)
     # bad env kwargs fail in train() (check_env_kwargs), in one line, before the run directory exists
     env_kwargs = parse_json_arg("--env-kwargs", args.env_kwargs) if args.env_kwargs is not None else None
     try:
         info = train(args.env, args.algo, config=args.config, seed=args.seed, timesteps=args.timesteps,
                      n_envs=args.n_envs, out=args.out, resume=args.resume, overwrite=args.overwrite,
                      env_kwargs=env_kwargs, progress=not args.quiet, keep_checkpoints=args.keep_checkpoints or None,
-                     device=args.device, vec=args.vec)
+                     device=args.device, vec=args.vec, residual=residual)
     except ValueError as e:
         raise CLIError(str(e)) from None
     if info.get("resumed") == "finished":
@@ -301,6 +304,29 @@ def cmd_train(args) -> int:
     write_zoo_copy(args, info)
     print(f"evaluate it with: surg-envs evaluate --env {info['env_id']} --policy sb3:{info['run_dir']}")
     return 0
+
+
+def residual_arg(args) -> dict | None:
+    """``--residual-on POLICY [--residual-scale S] [--residual-policy-kwargs JSON]`` -> the residual record
+    (agents/residual.py), with one-line errors for an unknown base or one that does not drive the env."""
+    if not getattr(args, "residual_on", None):
+        if getattr(args, "residual_policy_kwargs", None):
+            raise CLIError("--residual-policy-kwargs needs --residual-on POLICY")
+        return None
+    if args.resume:
+        raise CLIError("--residual-on is not for --resume: a resumed run keeps the residual base it was started with")
+    from agents.residual import DEFAULT_SCALE, residual_spec
+
+    scale = DEFAULT_SCALE if args.residual_scale is None else args.residual_scale
+    try:
+        spec = residual_spec(args.env, args.residual_on, parse_json_arg("--residual-policy-kwargs",
+                                                                        args.residual_policy_kwargs), scale)
+    except ValueError as e:
+        raise CLIError(str(e)) from None
+    if not args.quiet:
+        print(f"[train] residual agent on {spec['policy']} (params {spec['params']}): action = clip(base + "
+              f"{spec['scale']:g} x agent)", file=sys.stderr, flush=True)
+    return spec
 
 
 def require_matplotlib(what: str) -> None:
@@ -415,7 +441,7 @@ def cmd_benchmark(args) -> int:
     try:
         paths = run_benchmark(envs, algos, seeds=args.seeds, budget=args.budget, out_dir=args.out,
                               episodes=args.episodes, progress=not args.quiet, timesteps=args.timesteps,
-                              overwrite=args.overwrite)
+                              overwrite=args.overwrite, executor=args.executor, address=args.address)
     except ValueError as e:
         raise CLIError(str(e)) from None
     print(open(paths["table"]).read())
@@ -581,6 +607,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"),
                    help="torch device (default: the config's device:, else auto = cuda if available)")
+    p.add_argument("--residual-on", default=None, metavar="POLICY",
+                   help="residual RL: the agent's action (scaled) is added to this reference controller's")
+    p.add_argument("--residual-scale", type=float, default=None,
+                   help="largest residual correction, as a fraction of the action range (default 0.1)")
+    p.add_argument("--residual-policy-kwargs", default=None, help="JSON object of the base controller's parameters")
     p.add_argument("--dataset", default=None, help="Minari dataset id for --algo bc")
     p.add_argument("--bc-episodes", type=POSITIVE, default=None, help="bc: use the dataset's first N episodes (all)")
     p.add_argument("--epochs", type=POSITIVE, default=None, help="bc: passes over the data (agents/bc.py default)")
@@ -609,7 +640,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("benchmark", help="reference controllers vs trained agents over seeds: table, JSON, curves")
     p.add_argument("--envs", nargs="*", default=None)
     p.add_argument("--algos", nargs="*", default=None, help="ppo sac td3 (default: all)")
-    p.add_argument("--seeds", type=POSITIVE, default=3)
+    p.add_argument("--seeds", type=POSITIVE, default=5, help="training seeds per env and algorithm (default 5)")
     p.add_argument("--budget", choices=("small", "full"), default="small")
     p.add_argument("--timesteps", type=POSITIVE, default=None, help="override the budget (env steps per run)")
     p.add_argument("--overwrite", action="store_true",
@@ -617,6 +648,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=POSITIVE, default=5, help="evaluation episodes per policy")
     p.add_argument("--out", default="benchmark", help="output directory")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="where the runs train: this process, or Ray tasks (needs the cluster extra)")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="--executor ray: an existing Ray cluster (HOST:PORT, ray://HOST:PORT, auto); default: "
+                        "a local Ray")
     p.add_argument("--bc-episodes", type=POSITIVE, nargs="*", default=None, metavar="N",
                    help="also clone each env's reference from N demonstration episodes (e.g. 1 10 100)")
     p.add_argument("--device", default=None, choices=("auto", "cpu", "cuda"), help="torch device (default: auto)")
