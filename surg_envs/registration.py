@@ -65,6 +65,8 @@ _SUCTION_METRICS = ("episode_return", "coverage", "residual_liquid", "spill_outs
 _HEART_V1 = MappingProxyType({"replay": "spline", "target_frame": "plane", "ecg_detector": "pan_tompkins",
                               "premature_beat_amplitude": 0.6, "motion_phases": "cycles",
                               "recording_true_phases": "unknown"})
+#: BeatingHeart-v2: v1 with the learnable reward (-log(1 + J) per term, order one at heart_feedback's error)
+_HEART_V2 = MappingProxyType({**_HEART_V1, "reward_form": "log"})
 _CLAMPING_POLICIES = MappingProxyType({
     "visual_servo_staged": _NONE, "visual_servo_direct": _NONE,
     "visual_servo_staged_pixels": MappingProxyType({"obs_mode": "pixels", "markers_off_image": True,
@@ -140,6 +142,17 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_CLAMPING_METRICS,
         policies=_CLAMPING_POLICIES,
         reference_policy="visual_servo_staged",
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/BeatingHeart-v2",
+        entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
+        description="BeatingHeart-v1 with a learnable reward: -log(1 + J) per Eq. 12 term, of order one at the "
+                    "reference controllers' operating point (Duindam & Sastry).",
+        kwargs=_HEART_V2,
+        recorder="surg_envs.metrics.heart:HeartRecorder",
+        key_metrics=_HEART_METRICS,
+        policies=_HEART_POLICIES,
+        reference_policy="duindam_sastry",
     ),
 )
 _BY_ID = {e.id: e for e in ENVS}

@@ -27,6 +27,7 @@ POLICIES = {
     "SurgEnvs/CleaningSuction-v0": ("zero", "random", "sweep_and_suction"),
     "SurgEnvs/BeatingHeart-v1": ("zero", "random", "duindam_sastry"),
     "SurgEnvs/VesselClamping-v0": ("zero", "random", "visual_servo_staged"),
+    "SurgEnvs/BeatingHeart-v2": ("zero", "random", "duindam_sastry"),
 }
 #: policy parameters a recorded id needs to replay its reference exactly (the parameters' defaults changed later)
 POLICY_KWARGS = {

@@ -69,3 +69,6 @@ SurgEnvs/VesselClamping-v0:
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs: "dict(log_std_init=-1.5, net_arch=[128, 128])"
+
+# v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task"
+SurgEnvs/BeatingHeart-v2: *beating_heart

@@ -65,3 +65,6 @@ SurgEnvs/VesselClamping-v0:
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[128, 128])"
+
+# v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task"
+SurgEnvs/BeatingHeart-v2: *beating_heart

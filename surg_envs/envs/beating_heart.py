@@ -24,6 +24,8 @@ from surg_envs.validation import check_bool, check_choice, check_number
 DEG = math.pi / 180.0
 ACTION_MODES = ("acceleration", "twist")
 REFERENCE_SCHEDULES = ("constant", "fig4")
+#: reward forms: ``eq12`` (v0/v1: -J of Eq. 12) and ``log`` (v2: -log(1 + J_term) per term, bounded growth)
+REWARD_FORMS = ("eq12", "log")
 DEFAULT_REWARD_WEIGHTS = {"position": -1.0, "orientation": -1.0, "termination": -1.0}
 # J of Eq. 12: k_p in 1/m^2 so that J_tran = 0.5 (error / 1 mm)^2; k_x = k_y = k_z in 1/rad^2 so that a 1 deg
 # rotation error costs 0.5 as well (J_rot = k (3 - trace(E^T R)) ~ k theta^2)
@@ -107,12 +109,19 @@ class BeatingHeartEnv(MujocoTaskEnv):
     term, ``termination`` (weight -1), is zero except on a terminating step, where it is the J of an error of
     ``runaway_distance`` times the control steps left to the horizon: ending early costs as much as staying at
     the runaway distance, so that a crash never pays (with -J alone it would).
+    ``reward_form="log"`` (``SurgEnvs/BeatingHeart-v2``): each term is ``log(1 + J_term)`` instead (so the reward
+    is ``-log(1 + J_tran) - log(1 + J_rot)``, about -0.4 per step at ``heart_feedback``'s 0.9 mm / 0.6 deg, -6.5 at
+    the zero action's 7 mm / 7 deg), and the termination term is ``log(1 + J_tran(runaway_distance))`` times the
+    control steps left: the same ordering of errors, with a per-step scale of order one.
     ``info`` reports ``position_error_mm``, ``orientation_error_deg``, ``J``, ``reward_terms``, ``reward_weights``,
     ``phase_source``, ``reference_changed`` and the true phases.
 
     ## Starting state
     Phases random (through ``np_random``); the tool starts near the goal pose, offset by up to
-    ``initial_offset_m`` per axis and ``initial_offset_deg`` about a random axis, at rest.
+    ``initial_offset_m`` per axis and ``initial_offset_deg`` about a random axis, at rest. With
+    ``offset_curriculum_episodes = N > 1`` the offsets of this env instance's k-th episode (k = 1, 2, ...) are
+    scaled by ``min(1, k / N)`` (the same random draws): a linear curriculum of start offsets
+    (:meth:`offset_fraction`); the count is kept across resets, not reseeded.
 
     ## Episode end
     Truncation at ``horizon_s`` (default 20 s; reason ``"horizon"``), at the end of a recording
@@ -133,7 +142,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
     (0.02 m), ``desired_rotation_deg`` (E as a rotation about the normal, 0), ``reference_schedule``
     (``constant`` or ``fig4``: E turned 90 deg about the viewing axis at 7 s, Delta reduced to
     ``delta_after_fig4`` at 14 s), ``runaway_distance`` (0.05 m), ``initial_offset_m`` (0.004),
-    ``initial_offset_deg`` (8), ``reward_weights``, ``privileged``, render options.
+    ``initial_offset_deg`` (8), ``offset_curriculum_episodes`` (0: none), ``reward_weights``, ``reward_form``
+    (``"eq12"``; ``"log"`` in v2), ``privileged``, render options.
 
     Inputs from the real world (the class defaults are v0's; ``SurgEnvs/BeatingHeart-v1`` sets the second value):
     ``replay`` (``"linear"`` / ``"spline"``: C2 cubic-spline replay of a recording with analytic twist and
@@ -156,6 +166,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
     * v0: initial release.
     * v1: spline replay, plane target frame, Pan-Tompkins ECG pipeline with RR limits and weaker premature beats,
       cycle-counting motion phases, true phases unknown with a recording (same class, other defaults).
+    * v2: v1 with ``reward_form="log"``, a per-step reward of order one for learning agents (README, "Learning
+      the heart task").
     """
     def __init__(
         self,
@@ -204,6 +216,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
         initial_offset_m: float = 0.004,
         initial_offset_deg: float = 8.0,
         reward_weights: dict[str, float] | None = None,
+        reward_form: str = "eq12",
+        offset_curriculum_episodes: int = 0,
         privileged: bool = False,
         width: int = 640,
         height: int = 480,
@@ -245,6 +259,10 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self.initial_offset_m = check_number("initial_offset_m", initial_offset_m, 0.0, 0.02)
         self.initial_offset = check_number("initial_offset_deg", initial_offset_deg, 0.0, 45.0) * DEG
         self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
+        self.reward_form = check_choice("reward_form", reward_form, REWARD_FORMS)
+        self.offset_curriculum_episodes = int(check_number("offset_curriculum_episodes", offset_curriculum_episodes,
+                                                           0, 1e7))
+        self._episodes_started = 0
         self.privileged = check_bool("privileged", privileged)
         self._k_rot = np.full(3, K_ROT)
         recording_options = {
@@ -299,9 +317,11 @@ class BeatingHeartEnv(MujocoTaskEnv):
         r_h = se3.quat_to_mat(q_h)
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
-        r_off = se3.exp_so3(axis * rng.uniform(-1, 1) * self.initial_offset)
+        frac = self.offset_fraction()
+        self._episodes_started += 1
+        r_off = se3.exp_so3(axis * rng.uniform(-1, 1) * self.initial_offset * frac)
         r_tool = r_h @ e @ r_off
-        p_tool = p_h + r_h @ (delta * e[:, 2]) + rng.uniform(-1, 1, 3) * self.initial_offset_m
+        p_tool = p_h + r_h @ (delta * e[:, 2]) + rng.uniform(-1, 1, 3) * self.initial_offset_m * frac
         self.physics.place_tool(r_tool, p_tool)
         self.physics.set_heart(q_h, p_h)
         mujoco.mj_forward(self.model, self.data)
@@ -309,6 +329,13 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self._delta, self._e = delta, e
         self._e_quat = se3.mat_to_quat(e)
         self._changed = False
+
+    def offset_fraction(self) -> float:
+        """Fraction of ``initial_offset_m``/``initial_offset_deg`` the next reset draws from: 1 without a
+        curriculum; with ``offset_curriculum_episodes = N`` it rises linearly from 1/N (this env instance's first
+        episode) to 1 (its N-th and later ones)."""
+        n = self.offset_curriculum_episodes
+        return 1.0 if n <= 1 else min(1.0, (self._episodes_started + 1) / n)
 
     def _apply_action(self, a: np.ndarray) -> None:
         if self.action_mode == "acceleration":
@@ -340,8 +367,11 @@ class BeatingHeartEnv(MujocoTaskEnv):
         # that crashing is never cheaper than tracking badly (a plain -J would reward early termination)
         t = float(self.data.time)
         remaining = max(0.0, round((self.horizon_s - t) / self.control_dt)) if terminated else 0.0
-        return {"position": info["J_tran"], "orientation": info["J_rot"],
-                "termination": remaining * 0.5 * K_P * self.runaway_distance**2}
+        j_runaway = 0.5 * K_P * self.runaway_distance**2
+        if self.reward_form == "log":
+            return {"position": math.log1p(info["J_tran"]), "orientation": math.log1p(info["J_rot"]),
+                    "termination": remaining * math.log1p(j_runaway)}
+        return {"position": info["J_tran"], "orientation": info["J_rot"], "termination": remaining * j_runaway}
 
     def _truncation_reason(self) -> str:
         end = self.signals.end_time
