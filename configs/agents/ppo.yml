@@ -70,5 +70,8 @@ SurgEnvs/VesselClamping-v0:
   clip_range: 0.2
   policy_kwargs: "dict(log_std_init=-1.5, net_arch=[128, 128])"
 
-# v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task"
+# v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task".
+# Best measured at 200k steps (16 mm / 2.2 deg, not yet heart_feedback's 0.9 mm / 0.6 deg) adds, with
+# --env-kwargs: {"action_mode": "twist", "max_linear_velocity": 0.1, "max_angular_velocity": 1.0,
+#                "offset_curriculum_episodes": 15}
 SurgEnvs/BeatingHeart-v2: *beating_heart
