@@ -18,7 +18,7 @@ from surg_envs.sensors.camera import Camera
 from surg_envs.sensors.laser_features import PAPER_TARGET, FeatureReading, LaserFeatureTracker, feature_error, image_features
 from surg_envs.sensors.laser_spot import LaserSpots
 from surg_envs.tasks.reward_terms import RewardTerms
-from surg_envs.validation import check_choice, check_number, check_range_pair, check_vector
+from surg_envs.validation import check_bool, check_choice, check_int, check_number, check_range_pair, check_vector
 
 DEG = math.pi / 180.0
 OBS_MODES = ("features", "pixels")
@@ -183,12 +183,14 @@ class VesselClampingEnv(MujocoTaskEnv):
     ):
         arm_kwargs.setdefault("depth_range", (0.06, 0.09))
         self.obs_mode = check_choice("obs_mode", obs_mode, OBS_MODES)
-        if not isinstance(image_size, (tuple, list)) or len(image_size) != 2:
+        size = np.asarray(image_size, dtype=object) if not isinstance(image_size, (str, bytes)) else None
+        if size is None or size.shape != (2,):
             raise ValueError(f"image_size must be a (width, height) pair of integers in [16, 4096] px, got "
                              f"{image_size!r}")
-        self.image_width, self.image_height = (int(v) if isinstance(v, (int, np.integer)) else v for v in image_size)
-        cam_geom.validate_intrinsics(camera_fovy, self.image_width, self.image_height)
-        self.camera_fovy = float(camera_fovy)
+        self.image_width = check_int("image_size[0] (width)", size[0], 16, 4096)
+        self.image_height = check_int("image_size[1] (height)", size[1], 16, 4096)
+        self.camera_fovy = check_number("camera_fovy", camera_fovy, 1.0, 179.0)
+        cam_geom.validate_intrinsics(self.camera_fovy, self.image_width, self.image_height)
         self.camera_fovy_error = check_number("camera_fovy_error_deg", camera_fovy_error_deg, -20.0, 20.0)
         cam_geom.validate_intrinsics(self.camera_fovy + self.camera_fovy_error, self.image_width, self.image_height)
         self.camera_pos_range = tuple(_box_pair(f"camera_pos_range[{i}]", r, *CAVITY[i])
@@ -229,11 +231,11 @@ class VesselClampingEnv(MujocoTaskEnv):
         self.tissue_force_limit = check_number("tissue_force_limit", tissue_force_limit, 0.01, 1e3)
         self.tissue_force_hard_limit = check_number("tissue_force_hard_limit", tissue_force_hard_limit,
                                                     self.tissue_force_limit, 1e4)
-        self.markers_off_image = bool(markers_off_image)
+        self.markers_off_image = check_bool("markers_off_image", markers_off_image)
         self.tracker = LaserFeatureTracker(check_number("pixel_noise_std", pixel_noise_std, 0.0, 50.0),
                                            self.image_width, self.image_height)
         self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
-        self.privileged = bool(privileged)
+        self.privileged = check_bool("privileged", privileged)
         self._build_layout()
         self.action_space = spaces.Box(-1.0, 1.0, (7,), dtype=np.float32)
         self._bind()
@@ -521,6 +523,8 @@ class VesselClampingEnv(MujocoTaskEnv):
 
 
 def _three(value):
+    if isinstance(value, np.ndarray):
+        value = [tuple(v) for v in value] if value.ndim == 2 else value
     if not isinstance(value, (tuple, list)) or len(value) != 3:
         raise ValueError(f"camera_pos_range must be three (low, high) pairs (x, y, z) in m, got {value!r}")
     return value
