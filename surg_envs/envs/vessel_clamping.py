@@ -187,8 +187,8 @@ class VesselClampingEnv(MujocoTaskEnv):
         if size is None or size.shape != (2,):
             raise ValueError(f"image_size must be a (width, height) pair of integers in [16, 4096] px, got "
                              f"{image_size!r}")
-        self.image_width = check_int("image_size[0] (width)", size[0], 16, 4096)
-        self.image_height = check_int("image_size[1] (height)", size[1], 16, 4096)
+        self.image_width = check_int("image_size width", size[0], 16, 4096)
+        self.image_height = check_int("image_size height", size[1], 16, 4096)
         self.camera_fovy = check_number("camera_fovy", camera_fovy, 1.0, 179.0)
         cam_geom.validate_intrinsics(self.camera_fovy, self.image_width, self.image_height)
         self.camera_fovy_error = check_number("camera_fovy_error_deg", camera_fovy_error_deg, -20.0, 20.0)
