@@ -22,6 +22,7 @@ flags an unstable step); set ``SURG_ENVS_MUJOCO_LOG=/path/to/file`` to log to a 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from importlib import resources
@@ -155,6 +156,30 @@ class MujocoTaskEnv(gym.Env):
         self._needs_reset = "step() called before reset()"
         self._steps = 0
 
+    # ------------------------------------------------------------ the spec
+    @property
+    def max_episode_steps(self) -> int:
+        """The horizon in control steps, ``ceil(horizon_s / control_dt)`` (the step the env truncates itself on)."""
+        return max(1, math.ceil(self.horizon_s / self.control_dt - 1e-6))
+
+    @property
+    def spec(self):
+        """The ``EnvSpec`` that ``gymnasium.make`` attached, with ``max_episode_steps`` set to this env's own
+        horizon in steps (:attr:`max_episode_steps`, so it follows a user's ``horizon_s``/``control_freq``).
+
+        The env truncates itself at ``horizon_s``; the registered specs keep ``max_episode_steps=None`` so that
+        ``gymnasium.make`` adds no ``TimeLimit`` that would cut a longer user horizon. ``gymnasium.make(env.spec)``
+        then wraps a ``TimeLimit`` on exactly the step the env ends on itself, which changes nothing."""
+        spec = self.__dict__.get("_spec")
+        if spec is None or "horizon_s" not in self.__dict__ or spec.max_episode_steps == self.max_episode_steps:
+            return spec
+        spec = self.__dict__["_spec"] = dataclasses.replace(spec, max_episode_steps=self.max_episode_steps)
+        return spec
+
+    @spec.setter
+    def spec(self, value) -> None:
+        self.__dict__["_spec"] = value
+
     def _load_model(self, xml_name: str) -> mujoco.MjModel:
         """Compile the scene (the native vector envs override this to add read-out sensors)."""
         return load_model(xml_name)
@@ -177,7 +202,7 @@ class MujocoTaskEnv(gym.Env):
         super().reset(seed=seed)
         self._n_clipped = 0
         self._steps = 0
-        self._horizon_steps = max(1, math.ceil(self.horizon_s / self.control_dt - 1e-6))
+        self._horizon_steps = self.max_episode_steps
         self._reset_task(dict(options or {}))
         obs = self._observation()
         info = self._info()
