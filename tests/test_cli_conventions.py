@@ -133,3 +133,64 @@ def test_env_scalars_skip_strings_and_arrays():
             "reward_terms": {"alive": 1.0}, "n": np.float32(2.0), "time_s": 3.0}
     assert sorted(scalar_items(info)) == [("lateral_force_N", 0.5, False), ("n", 2.0, False),
                                           ("reward_terms/alive", 1.0, False), ("success", 1.0, True)]
+
+
+def test_reproduction_progress_says_what_how_far_and_time_left(capsys):
+    import io
+
+    from surg_envs.app.reproductions import Progress
+
+    buf = io.StringIO()
+    bar = Progress("demo", "stepping", 4, " s", every_s=0.0, stream=buf)
+    bar.update(1)
+    bar.update(4)
+    lines = buf.getvalue().splitlines()
+    assert lines[0] == "[demo] stepping: 0/4 s ..."
+    assert lines[1].startswith("[demo] stepping: 1/4 s, ") and "s left" in lines[1]
+    assert lines[2].endswith("done")
+    quiet = io.StringIO()
+    Progress("demo", "x", 2, enabled=False, stream=quiet).update(2)
+    assert quiet.getvalue() == ""
+
+
+def test_duindam_fig4_prints_progress_unless_quiet(capsys):
+    from surg_envs.app.reproductions import duindam_fig4
+
+    duindam_fig4.run(horizon_s=0.2, snapshots=False, progress=True)
+    err = capsys.readouterr().err
+    assert "[duindam-fig4] heart_perfect on BeatingHeart-v0 at 1000 Hz: 0/0.2 s simulated" in err
+    assert "0.2/0.2 s simulated" in err and "done" in err
+    duindam_fig4.run(horizon_s=0.05, snapshots=False, progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_bench_progress_is_readable_not_raw_dicts():
+    from surg_envs.app.bench import readable
+
+    text = readable({"gymnasium_async": {"1": 716.2, "2": 1703.0},
+                     "render": {"84x84": {"min": 150.0, "median": 151.0, "max": 152.0}}})
+    assert text == "gymnasium_async: (1=716, 2=1,703); render: (84x84: 150 / 151 / 152 (min / median / max))"
+    assert "{" not in readable({"window_s": 2.0, "triangular": {"batch_fit_s": 3.94}})
+
+
+def _rows(group_key, groups, policies):
+    agg = {"rms_position_error_mm": {"mean": 1.5, "std": 0.2, "n": 2}, "survived_fraction": {"mean": 1.0, "std": 0}}
+    return [{group_key: g, "policy": p, "aggregate": agg, "steady_rms_position_error_mm": {"mean": 1.0, "std": 0.1}}
+            for g in groups for p in policies]
+
+
+def test_heart_reproductions_write_a_figure(tmp_path):
+    import numpy as np
+
+    from surg_envs.app.reproductions import heart_comparison as hc
+    from surg_envs.app.reproductions import heart_recordings as hr
+
+    t = np.linspace(0, 20, 50)
+    result = {"rows": _rows("condition", list(hc.CONDITIONS), hc.POLICIES), "episodes": 2, "seed": 0,
+              "traces": {(c, p): {"t": t, "position_error_mm": 1 + t} for c in hc.CONDITIONS for p in hc.POLICIES}}
+    paths = hc.write(result, str(tmp_path / "hc"))
+    assert (tmp_path / "hc" / "heart_comparison.png").stat().st_size > 10000 and "figure" in paths
+    assert "traces" not in json.loads((tmp_path / "hc" / "heart_comparison.json").read_text())
+    result = {"env_id": hr.ENV_ID, "rows": _rows("input", ["a", "b"], hr.POLICIES), "episodes": 1, "seed": 0}
+    hr.write(result, str(tmp_path / "hr"))
+    assert (tmp_path / "hr" / "heart_recordings.png").stat().st_size > 10000

@@ -275,6 +275,29 @@ def liquid_grid_costs(steps: int, sizes=(24, 32, 48), dt: float = 0.02) -> list[
     return rows
 
 
+def readable(value) -> str:
+    """One progress line's worth of a result: ``min / median / max`` for repeat statistics, ``key=value`` pairs
+    for nested results, numbers with thousands separators (never a raw Python dict)."""
+    if isinstance(value, dict):
+        if {"min", "median", "max"} <= value.keys():
+            return " / ".join(readable(value[k]) for k in ("min", "median", "max")) + " (min / median / max)"
+        if not value:
+            return "-"
+        sep = "; " if any(isinstance(v, dict) for v in value.values()) else ", "
+        return sep.join(f"{k}: ({readable(v)})" if isinstance(v, dict) and len(value) > 1 else
+                        f"{k}: {readable(v)}" if isinstance(v, dict) else f"{k}={readable(v)}"
+                        for k, v in value.items())
+    if isinstance(value, (list, tuple)):
+        return " x ".join(readable(v) for v in value)
+    if isinstance(value, bool) or value is None:
+        return str(value)
+    if isinstance(value, float):
+        return f"{value:,.0f}" if abs(value) >= 100 else f"{value:.3g}"
+    if isinstance(value, int):
+        return f"{value:,}"
+    return str(value)
+
+
 def run(quick: bool = False, envs: list[str] | None = None, progress: bool = True) -> dict:
     n = 300 if quick else 20000
     repeats = 1 if quick else 3
@@ -287,7 +310,7 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
         reacher.close()
     except Exception as e:  # Reacher-v5 needs gymnasium's MuJoCo extras (imageio)
         results["reacher_v5"] = {"error": f"{type(e).__name__}: {e}"}
-    log(f"Reacher-v5: {results['reacher_v5']}")
+    log(f"Reacher-v5: {readable(results['reacher_v5'])}")
     has_sb3 = True
     try:
         import stable_baselines3  # noqa: F401
@@ -312,26 +335,26 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
                 continue
             vec[kind] = {str(w): vector_rate(env_id, w, kind, n if not quick else 100) for w in (1, 2, 4)}
         r["vector_steps_per_s"] = vec
-        log(f"{env_id}: vectorised {vec}")
+        log(f"{env_id}: vectorised steps/s by worker count: {readable(vec)}")
         r["native_vector"] = native_vector_rates(env_id, 2000 if quick else 20000)
-        log(f"{env_id}: native vector env {r['native_vector']}")
+        log(f"{env_id}: native vector env: {readable(r['native_vector'])}")
         if "rgb_array" in u.metadata.get("render_modes", []):
             r["render_fps"] = {f"{w}x{h}": _repeat(lambda w=w, h=h: render_fps(env_id, w, h, 20 if quick else 200),
                                                    repeats) for w, h in ((84, 84), (640, 480))}
-            log(f"{env_id}: render {r['render_fps']}")
+            log(f"{env_id}: render frames/s: {readable(r['render_fps'])}")
         if pixels_obs_rate(env_id, 84, 84, 2) is not None:
             n_pix = 20 if quick else 500
             r["pixels_obs_steps_per_s"] = {"84x84": _repeat(lambda: pixels_obs_rate(env_id, 84, 84, n_pix), repeats)}
-            log(f"{env_id}: pixels observations {r['pixels_obs_steps_per_s']}")
+            log(f"{env_id}: pixels observations, steps/s: {readable(r['pixels_obs_steps_per_s'])}")
         r["policy_act_us"] = policy_act_us(env_id, 60 if quick else 3000)
-        log(f"{env_id}: act() {r['policy_act_us']}")
+        log(f"{env_id}: act() us: {readable(r['policy_act_us'])}")
         results["envs"][env_id] = r
     results["heart_estimator"] = estimator_costs(quick)
-    log(f"heart estimator: {results['heart_estimator']}")
+    log(f"heart estimator: {readable(results['heart_estimator'])}")
     if envs is None or SUCTION_ID in envs:
         results["liquid"] = {"share": _repeat_dict(lambda: liquid_share(300 if quick else 3000), repeats),
                              "grids": liquid_grid_costs(100 if quick else 2000)}
-        log(f"liquid model: {results['liquid']['share']}")
+        log(f"liquid model: {readable(results['liquid']['share'])}")
     return results
 
 

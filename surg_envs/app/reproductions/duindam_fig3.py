@@ -49,7 +49,9 @@ def truth(t: np.ndarray):
     return phi_d, phi_h, (q_d, p_d), (q_h, p_h), (q, p)
 
 
-def run(seed: int = 0, bases=("triangular", "cubic_bspline")) -> dict:
+def run(seed: int = 0, bases=("triangular", "cubic_bspline"), progress: bool = False) -> dict:
+    from surg_envs.app.reproductions import Progress
+
     rng = np.random.default_rng(seed)
     t = np.arange(0.0, PRED_END, 1.0 / FS)
     phi_d, phi_h, (q_d, p_d), (q_h, p_h), (q, p) = truth(t)
@@ -59,7 +61,9 @@ def run(seed: int = 0, bases=("triangular", "cubic_bspline")) -> dict:
     out = {"t": t, "truth": {"r": se3.rotvec_from_quat(q), "p": p, "r_d": se3.rotvec_from_quat(q_d), "p_d": p_d,
                              "r_h": se3.rotvec_from_quat(q_h), "p_h": p_h},
            "measured": {"r": se3.rotvec_from_quat(q_meas), "p": p_meas}, "fits": {}, "errors": {}}
-    for basis in bases:
+    bar = Progress("duindam-fig3", f"batch SE(3) fits on {int(fit_sel.sum())} samples, bases "
+                   f"{', '.join(bases)}", len(bases), " fits", enabled=progress, every_s=0.0)
+    for k, basis in enumerate(bases):
         fit = fit_batch(phi_d[fit_sel], phi_h[fit_sel], q_meas[fit_sel], p_meas[fit_sel], basis=basis)
         (eq_d, ep_d), (eq_h, ep_h) = fit.components(phi_d, phi_h)
         eq, ep = fit.pose(phi_d, phi_h)
@@ -79,6 +83,7 @@ def run(seed: int = 0, bases=("triangular", "cubic_bspline")) -> dict:
             "rotation_rad": float(np.sqrt(np.mean(se3.rotation_angle(q_meas, q) ** 2))),
             "translation": float(np.sqrt(np.mean(np.sum((p_meas - p) ** 2, axis=1))))}
         out["errors"][basis] = errs
+        bar.update(k + 1)
     out["versions"], out["machine"], out["seed"] = package_versions(), machine_info(), seed
     return out
 
@@ -135,4 +140,4 @@ def write(result, out_dir: str) -> dict[str, str]:
 
 
 def run_cli(episodes: int = 1, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:
-    return run(seed=seed)
+    return run(seed=seed, progress=progress)

@@ -25,8 +25,10 @@ SNAPSHOT_TIMES = (0.0, 3.0, 6.9, 7.3, 9.0, 13.9, 14.3, 16.0, 20.9)
 
 
 def run(seed: int = 0, snapshots: bool = True, horizon_s: float | None = None, control_freq: float | None = None,
-        size: int = 160) -> dict:
+        size: int = 160, progress: bool = False) -> dict:
     import gymnasium as gym
+
+    from surg_envs.app.reproductions import Progress
 
     kwargs = dict(ENV_KWARGS)
     if horizon_s is not None:
@@ -40,6 +42,8 @@ def run(seed: int = 0, snapshots: bool = True, horizon_s: float | None = None, c
     pol.reset(seed=seed)
     t, v, j, pos, rot, changes, shots = [], [], [], [], [], [], {}
     pending = list(SNAPSHOT_TIMES)
+    bar = Progress("duindam-fig4", f"heart_perfect on BeatingHeart-v0 at {kwargs['control_freq']:g} Hz",
+                   kwargs["horizon_s"], " s simulated", enabled=progress)
     while True:
         if snapshots and pending and info["time_s"] >= pending[0] - 1e-9:
             shots[pending.pop(0)] = env.render()
@@ -52,8 +56,10 @@ def run(seed: int = 0, snapshots: bool = True, horizon_s: float | None = None, c
         obs, _, term, trunc, info = env.step(action)
         if info.get("reference_changed"):
             changes.append(info["time_s"])
+        bar.update(info["time_s"])
         if term or trunc:
             break
+    bar.update(bar.total)
     env.close()
     return {"t": np.array(t), "V": np.array(v), "J": np.array(j), "position_error_mm": np.array(pos),
             "orientation_error_deg": np.array(rot), "changes": changes, "snapshots": shots,
@@ -141,4 +147,4 @@ def write(result, out_dir: str) -> dict[str, str]:
 
 
 def run_cli(episodes: int = 1, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:
-    return run(seed=seed)
+    return run(seed=seed, progress=progress)

@@ -27,7 +27,7 @@ STEADY_S = 6.0
 
 
 def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:
-    rows = []
+    rows, traces = [], {}
     for cond, kw in CONDITIONS.items():
         for name in POLICIES:
             env_kwargs = {**kw, **registry.env_kwargs_for(name, ENV_ID)}
@@ -39,11 +39,12 @@ def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress
                            progress=progress, keep_traces=episodes)
             steady = [float(np.sqrt(np.mean(tr["position_error_mm"][tr["t"] > STEADY_S] ** 2)))
                       for tr in res["traces"]]
+            traces[(cond, name)] = {k: res["traces"][0][k] for k in ("t", "position_error_mm")}
             rows.append({"condition": cond, "policy": name, "env_kwargs": env_kwargs, "aggregate": res["aggregate"],
                          "steady_rms_position_error_mm": {"mean": float(np.mean(steady)),
                                                           "std": float(np.std(steady))}})
     return {"rows": rows, "episodes": episodes, "seed": seed, "versions": package_versions(),
-            "machine": machine_info()}
+            "machine": machine_info(), "traces": traces}
 
 
 def _cell(agg, key):
@@ -67,5 +68,38 @@ def markdown_table(result) -> str:
     return "\n".join(lines)
 
 
+def plot(result, path: str) -> None:
+    """Top: the position error of each policy over the first episode, per condition; bottom: RMS position error
+    (whole episode and after ``STEADY_S``), mean ± std over the episodes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from surg_envs.app.reproductions.policy_bars import bar_panel
+
+    conds = list(CONDITIONS)
+    fig, axes = plt.subplots(2, len(conds), figsize=(6.5 * len(conds), 8))
+    for col, cond in enumerate(conds):
+        ax = axes[0, col]
+        for name in POLICIES:
+            tr = result["traces"].get((cond, name))
+            if tr is not None:
+                ax.semilogy(tr["t"], tr["position_error_mm"], lw=0.8, label=name)
+        ax.axvline(STEADY_S, color="0.5", ls=":")
+        ax.set_title(cond, fontsize=10)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("position error (mm), episode 1")
+        ax.legend(fontsize=8)
+    steady = [dict(r, aggregate={"steady": r["steady_rms_position_error_mm"]}) for r in result["rows"]]
+    bar_panel(axes[1, 0], result["rows"], "condition", "rms_position_error_mm", "rms position error (mm)")
+    bar_panel(axes[1, 1], steady, "condition", "steady", f"rms position error after {STEADY_S:g} s (mm)")
+    fig.suptitle(f"Beating-heart tracking on {ENV_ID}, {result['episodes']} episode(s) per policy")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def write(result, out_dir: str) -> dict[str, str]:
-    return write_record(out_dir, "heart_comparison", result, markdown_table(result))
+    record = {k: v for k, v in result.items() if k != "traces"}
+    return write_record(out_dir, "heart_comparison", record, markdown_table(result), lambda path: plot(result, path))

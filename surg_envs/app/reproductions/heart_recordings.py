@@ -73,5 +73,23 @@ def markdown_table(result) -> str:
     return "\n".join(lines)
 
 
+def plot(result, path: str) -> None:
+    """RMS position error and survived fraction of each policy per input, mean ± std over the episodes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from surg_envs.app.reproductions.policy_bars import bar_panel
+
+    fig, axes = plt.subplots(1, 2, figsize=(14, 4.5))
+    bar_panel(axes[0], result["rows"], "input", "rms_position_error_mm", "rms position error (mm)")
+    bar_panel(axes[1], result["rows"], "input", "survived_fraction", "survived fraction")
+    fig.suptitle(f"Heart policies on recorded-style inputs ({result['env_id']}, {result['episodes']} episode(s))")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def write(result, out_dir: str) -> dict[str, str]:
-    return write_record(out_dir, "heart_recordings", result, markdown_table(result))
+    return write_record(out_dir, "heart_recordings", result, markdown_table(result), lambda path: plot(result, path))
