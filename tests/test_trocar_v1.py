@@ -5,7 +5,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from surg_envs.geometry.trocar_kinematics import tip_twist_from_command
+from tests.test_trocar_env import pivot_rotation_action
 
 V1, V0 = "SurgEnvs/TrocarTeleop-v1", "SurgEnvs/TrocarTeleop-v0"
 QUIET = dict(ft_force_noise_std=0.0, ft_torque_noise_std=0.0)
@@ -67,11 +67,6 @@ def test_port_placement_is_drawn_per_episode_and_can_be_fixed(make):
         make(V1, shaft_tilt_deg=45.0)
 
 
-def pivot_action(env, pivot_distance, omega=0.05):
-    twist = tip_twist_from_command(np.array([0.0, 0.0, omega, 0.0]), pivot_distance)
-    return (twist / np.asarray(env.unwrapped.policy_params()["twist_scale"])).astype(np.float32)
-
-
 @pytest.mark.parametrize("depth", [0.05, 0.2, 0.35])
 def test_rigid_closure_and_eq15_within_2_percent(make, depth):
     """Load the wall up to the hard force limit by rotating about a wrong pivot: the shaft stays within 1 mm of the
@@ -81,7 +76,7 @@ def test_rigid_closure_and_eq15_within_2_percent(make, depth):
     env.reset(seed=0)
     u = env.unwrapped
     worst = 0.0
-    action = pivot_action(env, depth - 0.15)  # the pivot 15 cm above the incision
+    action = pivot_rotation_action(env, depth - 0.15)  # the pivot 15 cm above the incision
     for _ in range(3000):
         _, _, term, trunc, info = env.step(action)
         assert not term, info["termination_reason"]
@@ -108,7 +103,7 @@ def test_a_breaking_closure_ends_the_episode_with_its_reason(make):
     (issue 17: v0 ran on to 9.97 m of separation)."""
     env = make(V1, depth=0.3, stiffness=1e5, hard_force_limit=1e4, shaft_tilt_deg=0.0, rigid_closure=False, **QUIET)
     env.reset(seed=0)
-    action = pivot_action(env, 0.3 - 0.25, omega=0.3)
+    action = pivot_rotation_action(env, 0.3 - 0.25, omega=0.3)
     for _ in range(500):
         _, _, term, trunc, info = env.step(action)
         if term or trunc:

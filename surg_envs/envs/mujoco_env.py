@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 
 from surg_envs.envs.obs_layout import ObsLayout
+from surg_envs.sensors.camera import headless_renderer
 from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.validation import check_action, check_choice, check_int, check_number
 
@@ -398,13 +399,7 @@ class MujocoTaskEnv(gym.Env):
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array' to make().")
             return None
         if self._renderer is None:
-            # 4x multisampling halves the frame rate of small frames in software rendering, for no benefit to an
-            # 84x84 observation: it is off up to 128x128 pixels, on above
-            self.model.vis.quality.offsamples = 0 if self.width * self.height <= 128 * 128 else 4
-            self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
-            flags = self._renderer.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+            self._renderer = headless_renderer(self.model, self.width, self.height)
             if self.render_mode == "depth_array":
                 self._renderer.enable_depth_rendering()
         camera = -1 if self.camera is None else self.camera

@@ -33,6 +33,17 @@ def _group_mask(groups: Sequence[int] | None, name: str) -> np.ndarray | None:
     return mask
 
 
+
+def headless_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    """An offscreen renderer for image observations: shadows and reflections off (about 10x cheaper in software
+    rendering), and no multisampling up to 128x128 pixels (4x MSAA halves the frame rate of small frames for no
+    benefit to an 84x84 observation)."""
+    model.vis.quality.offsamples = 0 if width * height <= 128 * 128 else 4
+    renderer = mujoco.Renderer(model, height=height, width=width)
+    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+    return renderer
+
 class Camera:
     """One named camera of ``model`` rendered at ``width x height``.
 
@@ -103,11 +114,7 @@ class Camera:
     # -------------------------------------------------------------- images
     def _ensure_renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
-            self.model.vis.quality.offsamples = 0 if self.width * self.height <= 128 * 128 else 4
-            self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
-            flags = self._renderer.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+            self._renderer = headless_renderer(self.model, self.width, self.height)
         return self._renderer
 
     def image(self, data: mujoco.MjData, sitegroups: Sequence[int] | None = None) -> np.ndarray:
