@@ -2,8 +2,14 @@
 
 A golden file holds, for each (policy, seed), the observations, rewards, termination flags and the scalar
 ``info`` entries of a seeded rollout (``STEPS`` control steps, with a seeded reset whenever an episode ends).
-``tests/test_golden.py`` replays them and compares exactly. A deliberate change of an env's behaviour gets a new
-``-vN`` id and a new golden file; the old file is never re-recorded.
+``tests/test_golden.py`` replays them and compares flags exactly and numbers to a tolerance far below any
+behaviour change (``GOLDEN_RTOL`` of each value plus ``GOLDEN_RANGE_TOL`` of the array's largest magnitude, plus a
+floor for quantities that are solver round-off by nature, ``GOLDEN_ABS_FLOOR``). Bit-for-bit comparison does not
+survive dependency upgrades: measured, MuJoCo 4.0.1 -> 4.1.0 and a NumPy upgrade move observations by up to ~1e-7
+(a float32 ulp), rewards by 1 ulp and contact forces of ~1e-4 N by ~1e-9 N; the trocar closure error, itself
+solver noise at ~1e-9 m, changes entirely. A behaviour change of an env (a gain, a limit, a model parameter)
+moves them by orders of magnitude more (``test_golden_tolerance_catches_a_behaviour_change``). A deliberate change of an env's behaviour gets a new ``-vN``
+id and a new golden file; the old file is never re-recorded.
 
 Record (only for a new id): ``python -m tests.golden SurgEnvs/Name-vN``.
 """
@@ -33,6 +39,12 @@ POLICIES = {
 POLICY_KWARGS = {
     ("SurgEnvs/BeatingHeart-v0", "duindam_sastry"): {"robust": False},
 }
+
+
+GOLDEN_RTOL = 1e-6
+GOLDEN_RANGE_TOL = 1e-4
+#: absolute floors (SI units) for recorded quantities that are round-off by nature
+GOLDEN_ABS_FLOOR = {"info.closure_error_m": 1e-7}
 
 
 def golden_path(env_id: str) -> Path:
@@ -77,7 +89,9 @@ def rollout(env_id: str, policy_name: str, seed: int, steps: int = STEPS) -> dic
 
 
 def record(env_id: str) -> Path:
-    arrays = {}
+    import mujoco
+
+    arrays = {"meta/mujoco_version": np.asarray(mujoco.__version__)}
     for name in POLICIES[env_id]:
         for seed in SEEDS:
             for k, v in rollout(env_id, name, seed).items():
