@@ -67,6 +67,8 @@ _HEART_V1 = MappingProxyType({"replay": "spline", "target_frame": "plane", "ecg_
                               "recording_true_phases": "unknown"})
 #: BeatingHeart-v2: v1 with the learnable reward (-log(1 + J) per term, order one at heart_feedback's error)
 _HEART_V2 = MappingProxyType({**_HEART_V1, "reward_form": "log"})
+#: BeatingHeart-v3: v2 with the phases from motion of harmonic_phases.py (fundamental of each band, causal)
+_HEART_V3 = MappingProxyType({**_HEART_V2, "motion_phases": "harmonic"})
 _CLAMPING_POLICIES = MappingProxyType({
     "visual_servo_staged": _NONE, "visual_servo_direct": _NONE,
     "visual_servo_staged_pixels": MappingProxyType({"obs_mode": "pixels", "markers_off_image": True,
@@ -149,6 +151,17 @@ ENVS: tuple[EnvEntry, ...] = (
         description="BeatingHeart-v1 with a learnable reward: -log(1 + J) per Eq. 12 term, of order one at the "
                     "reference controllers' operating point (Duindam & Sastry).",
         kwargs=_HEART_V2,
+        recorder="surg_envs.metrics.heart:HeartRecorder",
+        key_metrics=_HEART_METRICS,
+        policies=_HEART_POLICIES,
+        reference_policy="duindam_sastry",
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/BeatingHeart-v3",
+        entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
+        description="BeatingHeart-v2 with phases from motion by causal harmonic regression (the fundamental of the "
+                    "cardiac and respiratory bands): cycles counted right, breathing found within ~1.5 breaths.",
+        kwargs=_HEART_V3,
         recorder="surg_envs.metrics.heart:HeartRecorder",
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,

@@ -19,8 +19,11 @@ Two pipelines for a supplied ECG (``ecg_detector``):
   holds at the end of each cycle until the detection arrives. ``arrhythmia=True`` is refused with an ECG
   (the rhythm is the ECG's).
 
-Phases from motion (``motion_phases``): ``"peaks"`` (v0, ``recordings.phases_from_motion``) or ``"cycles"`` (v1,
-``motion_phases.py``: counts cycles right and switches the respiratory phase off without breathing).
+Phases from motion (``motion_phases``): ``"peaks"`` (v0, ``recordings.phases_from_motion``), ``"cycles"`` (v1,
+``motion_phases.py``: counts cycles right and switches the respiratory phase off without breathing) or
+``"harmonic"`` (v3, ``harmonic_phases.py``: the phase of each band's fundamental by causal sliding-window
+harmonic regression, ~0.01 cycle rms instead of ~0.035 on in vivo-like tracks, breathing found after ~1.5
+breaths instead of ~3).
 With a recording the true phases are not known: ``recording_true_phases="unknown"`` (v1) reports NaN, and
 ``phase_source["true_phases"]`` says so; ``"synthetic"`` (v0) reports the unrelated synthetic schedules.
 """
@@ -32,6 +35,7 @@ import numpy as np
 from surg_envs.geometry import se3
 from surg_envs.physiology.ecg import DEFAULT_FS, MonitorPhase, detect_r_peaks, synthesize_ecg
 from surg_envs.physiology.heart_motion import HeartMotionModel
+from surg_envs.physiology.harmonic_phases import estimate_harmonic_phases
 from surg_envs.physiology.motion_phases import estimate_motion_phases
 from surg_envs.physiology.pan_tompkins import apply_rr_limits, classify_premature, pan_tompkins
 from surg_envs.physiology.recordings import (RecordingError, check_ecg_amplitude, load_ecg, load_heart_recording,
@@ -40,7 +44,7 @@ from surg_envs.physiology.timing import CycleSchedule, random_schedule
 
 LEAD_IN_S = 3.0  # ECG before t = 0, so that the monitor has seen beats when the episode starts
 ECG_DETECTORS = ("threshold", "pan_tompkins")
-MOTION_PHASES = ("peaks", "cycles")
+MOTION_PHASES = ("peaks", "cycles", "harmonic")
 TRUE_PHASES = ("synthetic", "unknown")
 RR_LIMITS_S = (0.25, 3.0)  # physiological RR limits for mechanical beats (240 and 20 bpm)
 FD_STEP = 1e-4  # s, central differences of the true heart motion (privileged twist and acceleration)
@@ -176,10 +180,8 @@ class HeartSignals:
             end = self.horizon_s if rec.end_mode != "end" else min(self.horizon_s, rec.duration)
             times = np.arange(0.0, end + self.control_dt, self.control_dt)
             if rec.ventilator_phase is None or self.user_ecg is None:
-                if self.motion_phases == "cycles":
-                    pos = np.array([rec.pose_at(t)[1] for t in times])
-                    mp = estimate_motion_phases(pos, self.control_dt)
-                    self._motion_phases = (times, mp.phi_d, mp.phi_h, mp.period_d, mp.period_h)
+                if self.motion_phases in ("cycles", "harmonic"):
+                    self._motion_phases = self._estimated_phases(times)
                 else:
                     self._motion_phases = (times, *phases_from_motion(rec, times))
             if self.recording_true_phases == "unknown":
@@ -189,6 +191,17 @@ class HeartSignals:
             if self.user_ecg is None:
                 self.phase_source["cardiac"] = "estimated_from_motion"
         self._cache = None
+
+    def _estimated_phases(self, times: np.ndarray) -> tuple:
+        """Phases from the recording's motion (``motion_phases.py`` or ``harmonic_phases.py``), causal at every
+        time; they depend on the recording only, so they are computed once and reused by later resets."""
+        key = (self.motion_phases, times.size)
+        if getattr(self, "_phase_cache", (None,))[0] != key:
+            pos = np.array([self.recording.pose_at(t)[1] for t in times])
+            est = estimate_harmonic_phases if self.motion_phases == "harmonic" else estimate_motion_phases
+            mp = est(pos, self.control_dt)
+            self._phase_cache = (key, (times, mp.phi_d, mp.phi_h, mp.period_d, mp.period_h))
+        return self._phase_cache[1]
 
     @property
     def end_time(self) -> float | None:
