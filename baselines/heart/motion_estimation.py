@@ -308,13 +308,17 @@ class RecursiveMotionEstimator:
     sample's phases, plus one sample leaving the window); :meth:`solve` computes the fit from the accumulated sums
     in time independent of the number of samples.
 
+    ``n_basis_d`` (default ``n_basis``): a respiratory basis of its own size (breathing is smoother than the
+    heartbeat; fewer respiratory functions separate the components from fewer breaths).
+
     Weights are ``exp(-lambda (t_now - t_i))``; they are stored relative to a reference time (rescaled when it
     drifts), which leaves the least-squares solution unchanged.
     """
 
     def __init__(self, n_basis: int = 20, basis: str = "triangular", window_s: float | None = None,
-                 forgetting: float = 0.0, n_iter: int = 30, gauge_weight: float = 1e4):
-        self.basis_d, self.basis_h = PeriodicBasis(n_basis, basis), PeriodicBasis(n_basis, basis)
+                 forgetting: float = 0.0, n_iter: int = 30, gauge_weight: float = 1e4, n_basis_d: int | None = None):
+        self.n_d = n_basis if n_basis_d is None else n_basis_d  # respiratory basis size (default: n_basis)
+        self.basis_d, self.basis_h = PeriodicBasis(self.n_d, basis), PeriodicBasis(n_basis, basis)
         self.n = n_basis
         self.window_s = None if window_s is None else float(window_s)
         self.forgetting = float(forgetting)
@@ -322,11 +326,11 @@ class RecursiveMotionEstimator:
         self.reset()
 
     def reset(self) -> None:
-        n = self.n
-        self.S = np.zeros((n, n, n, n))
-        self.U = np.zeros((n, n, 4, 4))
-        self.V = np.zeros((n, n, 4, 4))
-        self.Y = np.zeros((n, n, 3))
+        nd, n = self.n_d, self.n
+        self.S = np.zeros((nd, nd, n, n))
+        self.U = np.zeros((nd, n, 4, 4))
+        self.V = np.zeros((nd, n, 4, 4))
+        self.Y = np.zeros((nd, n, 3))
         self.q_ref = None
         self.t_ref = None
         self.count = 0
@@ -375,5 +379,5 @@ class RecursiveMotionEstimator:
         a, b = _gauge_rotation(a, b, self.basis_d)
         m, rhs = _translation_system(self.S, self.Y, self.basis_h, _knot_rotations(a), self.gauge_weight)
         x = np.linalg.solve(m, rhs)
-        n = self.n
-        return MotionFit(self.basis_d, self.basis_h, a, b, x[: 3 * n].reshape(n, 3), x[3 * n:].reshape(n, 3))
+        nd = self.n_d
+        return MotionFit(self.basis_d, self.basis_h, a, b, x[: 3 * nd].reshape(nd, 3), x[3 * nd:].reshape(-1, 3))

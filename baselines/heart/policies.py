@@ -247,6 +247,11 @@ class _PredictingPolicy(HeartSyncPolicy):
     * ``trust_ratio`` (0.8): besides ``trust_residual_m``, the held-back residual must be below ``trust_ratio``
       times the RMS tracking error observed while running on feedback alone (2 s running mean of
       ``relative_position_error``): feed-forward only when it predicts better than feedback tracks.
+    * ``noise_floor`` (True; False is the v1/v2 gate): both sides of that comparison include the measurement
+      noise of the heart position (0.1 mm per axis by default, ~0.17 mm rms in 3-D, the same size as the errors
+      compared); it is estimated from second differences of the measured position (``_observe_noise``) and
+      subtracted from both mean squares. ``keep_ratio`` (1.2): the ratio that keeps a running feed-forward on (a
+      hysteresis: a refit's 0.5 s residual is noisy, and a gate that flaps costs two blends).
     * ``phase_track`` (True): the phases used are the policy's own, advanced at the observed rate and pulled
       towards the observed phase (time constant ``phase_pull_s``, 0.3 s; snapped to it after every event), and,
       while the fit is trusted, the cardiac phase is refined against the fitted shape: a normalised-LMS step
@@ -271,7 +276,8 @@ class _PredictingPolicy(HeartSyncPolicy):
                    "holdback_s": 0.5, "trust_residual_m": 1e-3, "disagree_m": 1.5e-3, "blend_s": 1.0,
                    "holdoff_s": 0.3, "hold_tolerance_s": 0.08, "jump_tolerance": 0.1,
                    "phase_track": True, "phase_pull_s": 0.3, "phase_match_s": 0.1, "phase_match_floor": 2e-3,
-                   "phase_match_max": 0.15, "latency_bridge_s": 0.0, "trust_ratio": 0.8}
+                   "phase_match_max": 0.15, "latency_bridge_s": 0.0, "trust_ratio": 0.8,
+                   "noise_floor": True, "keep_ratio": 1.2, "n_basis_d": 8}
 
     def reset(self, seed=None) -> None:
         super().reset(seed)
@@ -290,6 +296,8 @@ class _PredictingPolicy(HeartSyncPolicy):
         self._estimates["feedforward_weight"] = 0.0
         self._own = [None, None]
         self._fb_ms = None
+        self._p_hist = deque(maxlen=2)
+        self._noise_ms = None
 
     def _due(self) -> bool:
         p = self.params
@@ -325,6 +333,7 @@ class _PredictingPolicy(HeartSyncPolicy):
         if any(m.started for m in self._monitors):  # a new component: the samples so far have the wrong phases
             self._restart_fit()
         self._observe_feedback_error(obs)
+        self._observe_noise(p_h)
         valid = self.t >= self._bad_until and not any(m.held > 0 and not m.bridging for m in self._monitors)
         phi_obs = (phi_d, phi_h)
         if p["phase_track"]:
@@ -382,6 +391,16 @@ class _PredictingPolicy(HeartSyncPolicy):
             self._fb_ms = e2
         self._fb_ms += self.dt / 2.0 * (e2 - self._fb_ms)
 
+    def _observe_noise(self, p_h):
+        """Running mean (2 s) of the measurement noise power ``|n|^2`` of the heart position, from second
+        differences: for white noise of variance s^2 per axis, ``E|p_k - 2 p_{k-1} + p_{k-2}|^2 = 6 E|n|^2``
+        (the heart's own second difference over one control period is far below the noise)."""
+        if len(self._p_hist) == 2:
+            d2 = p_h - 2.0 * self._p_hist[1] + self._p_hist[0]
+            e = float(d2 @ d2) / 6.0
+            self._noise_ms = e if self._noise_ms is None else self._noise_ms + self.dt / 2.0 * (e - self._noise_ms)
+        self._p_hist.append(np.array(p_h, dtype=float))
+
     def _track(self, phi_obs, events):
         p = self.params
         out = []
@@ -427,10 +446,16 @@ class _PredictingPolicy(HeartSyncPolicy):
         with np.errstate(invalid="ignore", divide="ignore"):
             res = np.linalg.norm(self._fit_positions(np.array(pd), np.array(ph)) - np.array(pos), axis=1)
         self._estimates["holdback_residual_m"] = float(np.sqrt(np.mean(res**2)))
-        limit = p["trust_residual_m"]
-        if self._fb_ms is not None and self.t >= p["warmup_s"]:
-            limit = min(limit, p["trust_ratio"] * math.sqrt(self._fb_ms))
-        return bool(self._estimates["holdback_residual_m"] < limit)  # False for NaN
+        hb = self._estimates["holdback_residual_m"]
+        if not hb < p["trust_residual_m"]:  # False for NaN
+            return False
+        if self._fb_ms is None or self.t < p["warmup_s"]:
+            return True
+        ratio = p["keep_ratio"] if self._weight > 0 else p["trust_ratio"]
+        if p["noise_floor"] and self._noise_ms is not None:  # compare what each gets wrong beyond the noise
+            noise = self._noise_ms
+            return bool(hb**2 - noise < ratio**2 * max(self._fb_ms - noise, 0.0))
+        return bool(hb < ratio * math.sqrt(self._fb_ms))
 
 
 class DuindamSastryPolicy(_PredictingPolicy):
@@ -455,7 +480,7 @@ class DuindamSastryPolicy(_PredictingPolicy):
         super().reset(seed)
         p = self.params
         self.estimator = RecursiveMotionEstimator(p["n_basis"], p["basis"], p["window_s"], p["forgetting"],
-                                                  p["n_iter"])
+                                                  p["n_iter"], n_basis_d=p["n_basis_d"])
 
     def _add_sample(self, phi_d, phi_h, q, p):
         self.estimator.update(self.t, phi_d, phi_h, q, p)
@@ -491,10 +516,12 @@ class LinearSumPolicy(_PredictingPolicy):
 
     def reset(self, seed=None) -> None:
         super().reset(seed)
-        n = self.params["n_basis"]
-        self.basis = PeriodicBasis(n, self.params["basis"])
-        self._m = np.zeros((2 * n, 2 * n))
-        self._r = np.zeros((2 * n, 3))
+        p = self.params
+        self.basis = PeriodicBasis(p["n_basis"], p["basis"])  # cardiac
+        self.basis_d = PeriodicBasis(p["n_basis"] if p["n_basis_d"] is None else p["n_basis_d"], p["basis"])
+        size = self.basis_d.n + self.basis.n
+        self._m = np.zeros((size, size))
+        self._r = np.zeros((size, 3))
 
     def _add_sample(self, phi_d, phi_h, q, p):
         lam = self.params["forgetting"]
@@ -502,10 +529,10 @@ class LinearSumPolicy(_PredictingPolicy):
             decay = math.exp(-lam * self.dt)
             self._m *= decay
             self._r *= decay
-        n = self.basis.n
-        jd, vd = self.basis.sparse(phi_d)
+        nd = self.basis_d.n
+        jd, vd = self.basis_d.sparse(phi_d)
         jh, vh = self.basis.sparse(phi_h)
-        idx = np.concatenate([jd, jh + n])
+        idx = np.concatenate([jd, jh + nd])
         val = np.concatenate([vd, vh])
         self._m[np.ix_(idx, idx)] += np.outer(val, val)
         self._r[idx] += val[:, None] * p
@@ -518,24 +545,24 @@ class LinearSumPolicy(_PredictingPolicy):
         self._r[:] = 0.0
 
     def _fit_positions(self, phi_d, phi_h):
-        n = self.basis.n
-        return (self.basis.dense(np.mod(phi_d, 1.0)) @ self._fit[:n]
-                + self.basis.dense(np.mod(phi_h, 1.0)) @ self._fit[n:])
+        nd = self.basis_d.n
+        return (self.basis_d.dense(np.mod(phi_d, 1.0)) @ self._fit[:nd]
+                + self.basis.dense(np.mod(phi_h, 1.0)) @ self._fit[nd:])
 
     def _refit(self):
-        n = self.basis.n
+        nd = self.basis_d.n
         m = self._m.copy()
         beta = self.basis.dense([0.0])[0]
-        m[n:, n:] += 1e6 * np.outer(beta, beta)  # gauge p_h(0) = 0
+        m[nd:, nd:] += 1e6 * np.outer(beta, beta)  # gauge p_h(0) = 0
         self._fit = np.linalg.solve(ridge(m), self._r)
 
     def _predict(self, phi_d, phi_h, rd, rh, fb):
         q_fb, _, t_fb, _ = fb
-        n = self.basis.n
-        c, e = self._fit[:n], self._fit[n:]
+        nd = self.basis_d.n
+        c, e = self._fit[:nd], self._fit[nd:]
         vals = []
         for order in range(3):
-            bd = self.basis.dense(np.mod(phi_d, 1.0), order)
+            bd = self.basis_d.dense(np.mod(phi_d, 1.0), order)
             bh = self.basis.dense(np.mod(phi_h, 1.0), order)
             vals.append(bd @ c * rd**order + bh @ e * rh**order)
         p, p1, p2 = vals
