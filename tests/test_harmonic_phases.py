@@ -13,6 +13,7 @@ from surg_envs.physiology.recordings import load_heart_recording
 from surg_envs.physiology.synthetic_signals import synthesize_surface_tracks
 
 DT = 0.01  # the env's control period
+V3 = "SurgEnvs/BeatingHeart-v3"
 
 
 def _positions(tr):
@@ -79,3 +80,23 @@ def test_harmonic_phases_switch_breathing_off_on_a_slow_drift():
     pos = pos + np.outer(tt / tt[-1], [2e-3, -1e-3, 0.5e-3])
     mp = estimate_harmonic_phases(pos, DT)
     assert not mp.respiration.any()
+
+
+def test_estimator_beats_feedback_on_an_in_vivo_like_track():
+    """Breathing (0.25 Hz) and heartbeat (1.2 Hz), 4 deforming points, 25 Hz, tracker noise, no ECG, no ventilator:
+    with v3's phases from motion the estimating policy feeds forward from ~14 s and beats feedback over the
+    episode, without colliding (on v2, with the v1 phases, breathing is found late and the gate stays shut)."""
+    from baselines import registry
+    from surg_envs.evaluation import evaluate
+
+    tr = synthesize_surface_tracks(np.random.default_rng(6), duration_s=22.0, heart_rate_hz=1.2, resp_rate_hz=0.25)
+    rec = {"t": tr.t, "points": tr.points}
+    rms = {}
+    for name in ("heart_feedback", "duindam_sastry"):
+        res = evaluate(V3, lambda env, n=name: registry.policy_for(env, n), episodes=1,
+                       env_kwargs={"heart_recording": rec, "horizon_s": float(tr.t[-1])}, progress=False,
+                       keep_traces=0)
+        m = res["per_episode"][0]["metrics"]
+        assert not m["collided"] and m["survived_fraction"] == pytest.approx(1.0, abs=0.01), (name, m)
+        rms[name] = m["rms_position_error_mm"]
+    assert rms["duindam_sastry"] < 0.85 * rms["heart_feedback"], rms  # measured 0.80 (v2: 0.95)

@@ -1,5 +1,6 @@
 """Every heart policy on realistic inputs nobody tuned them on: synthetic 4-point surface tracks, a phantom, and an
-arrhythmic ECG with artefacts (``SurgEnvs/BeatingHeart-v1``; issue 14).
+arrhythmic ECG with artefacts (``SurgEnvs/BeatingHeart-v3``: v1's inputs with the harmonic phases from motion;
+issue 14).
 
 Inputs (``surg_envs/physiology/synthetic_signals.py``, seeded):
 
@@ -24,7 +25,7 @@ from surg_envs.evaluation import evaluate
 from surg_envs.physiology.synthetic_signals import synthesize_realistic_ecg, synthesize_surface_tracks
 from surg_envs.results import machine_info, package_versions, write_record
 
-ENV_ID = "SurgEnvs/BeatingHeart-v1"
+ENV_ID = "SurgEnvs/BeatingHeart-v3"
 POLICIES = ("duindam_sastry", "heart_linear_sum", "heart_feedback", "heart_perfect")
 
 
