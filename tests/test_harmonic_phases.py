@@ -100,3 +100,22 @@ def test_estimator_beats_feedback_on_an_in_vivo_like_track():
         assert not m["collided"] and m["survived_fraction"] == pytest.approx(1.0, abs=0.01), (name, m)
         rms[name] = m["rms_position_error_mm"]
     assert rms["duindam_sastry"] < 0.85 * rms["heart_feedback"], rms  # measured 0.80 (v2: 0.95)
+
+
+def test_trust_gate_measures_the_position_noise_it_discounts():
+    """The gate's noise floor: second differences of a smooth heart motion plus white noise of 0.1 mm per axis
+    give the 3-D noise power 3 (0.1 mm)^2 (to 15 %), whatever the motion's amplitude."""
+    import gymnasium as gym
+
+    from baselines import registry
+
+    env = gym.make(V3)
+    pol = registry.policy_for(env, "duindam_sastry")
+    pol.reset(0)
+    rng = np.random.default_rng(0)
+    for k in range(1000):
+        t = k * pol.dt
+        p = 3e-3 * np.array([np.sin(2 * np.pi * 1.2 * t), np.cos(2 * np.pi * 0.25 * t), 0.0])
+        pol._observe_noise(p + 1e-4 * rng.standard_normal(3))
+    assert pol._noise_ms == pytest.approx(3e-8, rel=0.15)
+    env.close()

@@ -9,4 +9,5 @@ small:
   SurgEnvs/CleaningSuction-v0: {ppo: 200000, sac: 15000, td3: 15000}
   SurgEnvs/BeatingHeart-v1: {ppo: 300000, sac: 25000, td3: 25000}
   SurgEnvs/BeatingHeart-v2: {ppo: 300000, sac: 25000, td3: 25000}
+  SurgEnvs/BeatingHeart-v3: {ppo: 300000, sac: 25000, td3: 25000}
   SurgEnvs/VesselClamping-v0: {ppo: 300000, sac: 20000, td3: 20000}

@@ -75,3 +75,4 @@ SurgEnvs/VesselClamping-v0:
 # --env-kwargs: {"action_mode": "twist", "max_linear_velocity": 0.1, "max_angular_velocity": 1.0,
 #                "offset_curriculum_episodes": 15}
 SurgEnvs/BeatingHeart-v2: *beating_heart
+SurgEnvs/BeatingHeart-v3: *beating_heart  # v2 with the harmonic phases from motion (same learning problem without a recording)

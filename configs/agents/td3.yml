@@ -68,3 +68,4 @@ SurgEnvs/VesselClamping-v0:
 
 # v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task"
 SurgEnvs/BeatingHeart-v2: *beating_heart
+SurgEnvs/BeatingHeart-v3: *beating_heart  # v2 with the harmonic phases from motion (same learning problem without a recording)

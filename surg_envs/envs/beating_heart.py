@@ -155,7 +155,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
     reports the points' residual non-rigid deformation), ``ecg_detector`` for a supplied ECG (``"threshold"`` /
     ``"pan_tompkins"``: mechanical beats within RR limits, ``premature_beat_amplitude`` 1.0 / 0.6, and
     ``arrhythmia=True`` refused; ``surg_envs/physiology/heart_signals.py``), ``motion_phases`` for recordings
-    without phase signals (``"peaks"`` / ``"cycles"``, ``surg_envs/physiology/motion_phases.py``) and
+    without phase signals (``"peaks"`` / ``"cycles"``, ``surg_envs/physiology/motion_phases.py``; v3:
+    ``"harmonic"``, ``surg_envs/physiology/harmonic_phases.py``) and
     ``recording_true_phases`` (``"synthetic"`` / ``"unknown"``: with a recording the ``true_*_phase`` info entries
     are NaN and ``phase_source["true_phases"]`` is ``"unknown"``). Bad recordings and ECGs (empty, unreadable or
     wrong-format files, time not in seconds, gaps, too short, no detectable beats, implausible amplitudes,
@@ -168,6 +169,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
       cycle-counting motion phases, true phases unknown with a recording (same class, other defaults).
     * v2: v1 with ``reward_form="log"``, a per-step reward of order one for learning agents (README, "Learning
       the heart task").
+    * v3: v2 with ``motion_phases="harmonic"`` (``surg_envs/physiology/harmonic_phases.py``: the phase of each
+      band's fundamental by causal sliding-window harmonic regression), so that RL and recordings share one id.
     """
     def __init__(
         self,
