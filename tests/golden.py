@@ -39,9 +39,9 @@ POLICIES = {
 #: policy parameters a recorded id needs to replay its reference exactly (the parameters' defaults changed later)
 #: (the trust gate's noise floor, hysteresis and respiratory basis size of issue 14 came after v0-v2 were recorded;
 #: their first 300 steps are feedback alone either way, so these only pin what the defaults were)
-_HEART_GATE_V1 = {"noise_floor": False, "keep_ratio": 0.8, "n_basis_d": None}
+_HEART_GATE_V1 = {"noise_floor": False, "keep_ratio": 0.8, "n_basis_d": None, "rotation_gate": False}
 POLICY_KWARGS = {
-    ("SurgEnvs/BeatingHeart-v0", "duindam_sastry"): {"robust": False, "n_basis_d": None},
+    ("SurgEnvs/BeatingHeart-v0", "duindam_sastry"): {"robust": False, "n_basis_d": None, "rotation_gate": False},
     ("SurgEnvs/BeatingHeart-v1", "duindam_sastry"): _HEART_GATE_V1,
     ("SurgEnvs/BeatingHeart-v2", "duindam_sastry"): _HEART_GATE_V1,
 }

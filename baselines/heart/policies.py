@@ -252,6 +252,12 @@ class _PredictingPolicy(HeartSyncPolicy):
       compared); it is estimated from second differences of the measured position (``_observe_noise``) and
       subtracted from both mean squares. ``keep_ratio`` (1.2): the ratio that keeps a running feed-forward on (a
       hysteresis: a refit's 0.5 s residual is noisy, and a gate that flaps costs two blends).
+    * ``rotation_gate`` (True; False is the v1/v2 behaviour): the fitted orientation passes the same test on
+      its own (held-back rotation residual against feedback's observed ``relative_rotation_error``, beyond the
+      orientation noise); while it fails, the feed-forward uses the predicted translation with the measured
+      orientation and feedback's angular velocity (as ``heart_linear_sum`` always does). On the in vivo-like
+      tracks the plane frame's orientation is dominated by deformation, which the fit predicts worse than it is
+      measured.
     * ``phase_track`` (True): the phases used are the policy's own, advanced at the observed rate and pulled
       towards the observed phase (time constant ``phase_pull_s``, 0.3 s; snapped to it after every event), and,
       while the fit is trusted, the cardiac phase is refined against the fitted shape: a normalised-LMS step
@@ -277,7 +283,7 @@ class _PredictingPolicy(HeartSyncPolicy):
                    "holdoff_s": 0.3, "hold_tolerance_s": 0.08, "jump_tolerance": 0.1,
                    "phase_track": True, "phase_pull_s": 0.3, "phase_match_s": 0.1, "phase_match_floor": 2e-3,
                    "phase_match_max": 0.15, "latency_bridge_s": 0.0, "trust_ratio": 0.8,
-                   "noise_floor": True, "keep_ratio": 1.2, "n_basis_d": 8}
+                   "noise_floor": True, "keep_ratio": 1.2, "n_basis_d": 8, "rotation_gate": True}
 
     def reset(self, seed=None) -> None:
         super().reset(seed)
@@ -298,6 +304,10 @@ class _PredictingPolicy(HeartSyncPolicy):
         self._fb_ms = None
         self._p_hist = deque(maxlen=2)
         self._noise_ms = None
+        self._q_prev = self._r_prev = None
+        self._rot_noise_ms = None
+        self._fb_rot_ms = None
+        self._rot_trusted = False
 
     def _due(self) -> bool:
         p = self.params
@@ -334,6 +344,7 @@ class _PredictingPolicy(HeartSyncPolicy):
             self._restart_fit()
         self._observe_feedback_error(obs)
         self._observe_noise(p_h)
+        self._observe_rotation(obs, q_h)
         valid = self.t >= self._bad_until and not any(m.held > 0 and not m.bridging for m in self._monitors)
         phi_obs = (phi_d, phi_h)
         if p["phase_track"]:
@@ -372,6 +383,8 @@ class _PredictingPolicy(HeartSyncPolicy):
         w = self._weight
         if w <= 0.0:
             return fb
+        if p["rotation_gate"] and self._fits_rotation and not self._rot_trusted:
+            q, tw, tw_dot = self._measured_rotation(pp, tw, tw_dot, fb)
         q_fb, p_fb, t_fb, a_fb = fb
         q0 = q[0] if q[0] @ q_fb >= 0 else -q[0]
         q_b = se3.quat_normalize((1 - w) * q_fb + w * q0)
@@ -400,6 +413,58 @@ class _PredictingPolicy(HeartSyncPolicy):
             e = float(d2 @ d2) / 6.0
             self._noise_ms = e if self._noise_ms is None else self._noise_ms + self.dt / 2.0 * (e - self._noise_ms)
         self._p_hist.append(np.array(p_h, dtype=float))
+
+    def _observe_rotation(self, obs, q_h):
+        """The rotational counterparts of ``_observe_feedback_error`` and ``_observe_noise`` (2 s running means):
+        feedback's observed rotation error ``|relative_rotation_error|^2`` and the orientation noise power from
+        second differences of the measured rotation (``r_k = log(q_k q_{k-1}^-1)``, ``E|r_k - r_{k-1}|^2 =
+        6 E|n|^2`` for white noise)."""
+        a = self.dt / 2.0
+        if self._weight <= 0:
+            e2 = float(np.sum(obs[self.layout["relative_rotation_error"]].astype(float) ** 2))
+            self._fb_rot_ms = e2 if self._fb_rot_ms is None else self._fb_rot_ms + a * (e2 - self._fb_rot_ms)
+        q = np.array(q_h, dtype=float)
+        if self._q_prev is not None:
+            r = se3.rotvec_from_quat(se3.quat_mul(q, se3.quat_conj(self._q_prev)))
+            if self._r_prev is not None:
+                e = float(np.sum((r - self._r_prev) ** 2)) / 6.0
+                self._rot_noise_ms = e if self._rot_noise_ms is None else self._rot_noise_ms + a * (
+                    e - self._rot_noise_ms)
+            self._r_prev = r
+        self._q_prev = q
+
+    def _rotation_check(self, quats) -> bool:
+        """The fitted orientation is fed forward only if its held-back residual beats feedback's observed rotation
+        error as the position does (``trust_ratio``/``keep_ratio``, beyond the noise)."""
+        p = self.params
+        q_meas = np.array([s[3] for s in self._held_back])
+        dots = np.clip(np.abs(np.sum(quats * q_meas, axis=-1)), 0.0, 1.0)
+        hb = float(np.mean((2.0 * np.arccos(dots)) ** 2))
+        self._estimates["holdback_rotation_residual_rad"] = math.sqrt(hb)
+        if self._fb_rot_ms is None or not np.isfinite(hb):
+            return False
+        ratio = p["keep_ratio"] if self._rot_trusted and self._weight > 0 else p["trust_ratio"]
+        noise = self._rot_noise_ms if p["noise_floor"] and self._rot_noise_ms is not None else 0.0
+        return bool(hb - noise < ratio**2 * max(self._fb_rot_ms - noise, 0.0))
+
+    @staticmethod
+    def _measured_rotation(pp, tw, tw_dot, fb):
+        """The predicted translation with the measured orientation and feedback's angular velocity (no angular
+        acceleration): ``v = p_dot - omega x p``, ``a = p_ddot - omega x p_dot`` (``se3.twist_*_from_motion``)."""
+        q_fb, _, t_fb, _ = fb
+        w_p, w1_p = tw[..., :3], tw_dot[..., :3]
+        p1 = tw[..., 3:] + se3.cross(w_p, pp)
+        p2 = tw_dot[..., 3:] + se3.cross(w1_p, pp) + se3.cross(w_p, p1)
+        w = np.broadcast_to(t_fb[:3], pp.shape)
+        tw2 = se3.twist_from_motion(pp, p1, w)
+        tw_dot2 = np.concatenate([np.zeros_like(pp), p2 - se3.cross(w, p1)], axis=-1)
+        return np.broadcast_to(q_fb, (pp.shape[0], 4)), tw2, tw_dot2
+
+    _fits_rotation = False  # True where the fit predicts the orientation (duindam_sastry)
+
+    def _fit_quats(self, phi_d, phi_h):
+        """Fitted orientations at the given phases, or None for a policy that feeds the measured one back."""
+        return None
 
     def _track(self, phi_obs, events):
         p = self.params
@@ -449,6 +514,10 @@ class _PredictingPolicy(HeartSyncPolicy):
         hb = self._estimates["holdback_residual_m"]
         if not hb < p["trust_residual_m"]:  # False for NaN
             return False
+        if p["rotation_gate"]:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                quats = self._fit_quats(np.array(pd), np.array(ph))
+            self._rot_trusted = quats is not None and self._rotation_check(quats)
         if self._fb_ms is None or self.t < p["warmup_s"]:
             return True
         ratio = p["keep_ratio"] if self._weight > 0 else p["trust_ratio"]
@@ -504,6 +573,11 @@ class DuindamSastryPolicy(_PredictingPolicy):
 
     def _fit_positions(self, phi_d, phi_h):
         return self._fit.pose(np.mod(phi_d, 1.0), np.mod(phi_h, 1.0))[1]
+
+    _fits_rotation = True
+
+    def _fit_quats(self, phi_d, phi_h):
+        return self._fit.pose(np.mod(phi_d, 1.0), np.mod(phi_h, 1.0))[0]
 
 
 class LinearSumPolicy(_PredictingPolicy):
