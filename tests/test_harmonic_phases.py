@@ -91,7 +91,7 @@ def test_estimator_beats_feedback_on_an_in_vivo_like_track():
 
     tr = synthesize_surface_tracks(np.random.default_rng(6), duration_s=22.0, heart_rate_hz=1.2, resp_rate_hz=0.25)
     rec = {"t": tr.t, "points": tr.points}
-    rms = {}
+    rms, ret = {}, {}
     for name in ("heart_feedback", "duindam_sastry"):
         res = evaluate(V3, lambda env, n=name: registry.policy_for(env, n), episodes=1,
                        env_kwargs={"heart_recording": rec, "horizon_s": float(tr.t[-1])}, progress=False,
@@ -99,7 +99,10 @@ def test_estimator_beats_feedback_on_an_in_vivo_like_track():
         m = res["per_episode"][0]["metrics"]
         assert not m["collided"] and m["survived_fraction"] == pytest.approx(1.0, abs=0.01), (name, m)
         rms[name] = m["rms_position_error_mm"]
+        ret[name] = m["episode_return"]
     assert rms["duindam_sastry"] < 0.85 * rms["heart_feedback"], rms  # measured 0.80 (v2: 0.95)
+    # the reward counts the orientation too: the fitted one is used only where it beats the measured one
+    assert ret["duindam_sastry"] > ret["heart_feedback"], ret  # measured -689 vs -867 (rotation_gate=False: -935)
 
 
 def test_trust_gate_measures_the_position_noise_it_discounts():
