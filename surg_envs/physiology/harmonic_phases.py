@@ -9,11 +9,14 @@ combiner of Vaz & Thakor / Riviere's WFLC, solved in batch over the window inste
 
 1. **Cardiac period** ``T_h``: the autocorrelation of the differenced positions over the trailing
    ``cardiac_window_s`` (``motion_phases.autocorrelation_period``), updated every ``update_s``.
-2. **Cardiac band**, at every step: over ``s in [t - window_cycles T_h, t]``, fit (per axis)
+2. **Cardiac band**, every ``sample_s`` (0.04 s, the frame spacing of 25 Hz video; the phase advances at the
+   estimated rate in between): over ``s in [t - window_cycles T_h, t]``, fit (per axis)
    ``x(s) = sum_{j<=poly} a_j (s - t)^j + sum_{k<=K_h} Re(Z_k e^{2 pi i k f (s - t)})``: the polynomial is the
    respiratory band (breathing is slow over one heartbeat), the harmonics the cardiac one. The frequency ``f``
    is refined per window about ``1/T_h`` (parabolic minimum of the residual over ``f (1 + {-e, 0, e})``), so a
-   heart rate that drifts within the autocorrelation window does not bias the phase at the window's end.
+   heart rate that drifts within the autocorrelation window does not bias the phase at the window's end. Once
+   breathing is found, its fit so far (step 5) is subtracted from the window first: over a heartbeat its
+   curvature would otherwise leak into the fundamental (measured: 0.013-0.024 -> 0.008-0.013 cycle rms).
 3. **Cardiac phase**: ``Z_1(t) = Z^0 e^{2 pi i phi_h(t)}`` for a fixed complex 3-vector ``Z^0`` (the aligned
    mean of the fundamentals seen so far): ``phi_h(t) = arg <Z^0, Z_1(t)> / 2 pi``. The phase is that of the
    motion's fundamental, so the same phase means the same point of the waveform in every cycle (no fiducial
@@ -21,7 +24,8 @@ combiner of Vaz & Thakor / Riviere's WFLC, solved in batch over the window inste
 4. **Respiratory band**: ``r(t) = a_0(t)`` (the polynomial at the window's end), causal. Every ``update_s``,
    over the trailing ``respiration_window_s`` of ``r`` (at least ``min_respiration_s``): the respiratory
    frequency maximising the variance explained by a ``K_d``-harmonic fit plus a linear trend, among
-   frequencies in ``RR_RANGE_HZ`` with at least ``min_breath_cycles`` cycles in the data. Breathing is
+   frequencies in ``RR_RANGE_HZ`` with at least ``min_breath_cycles`` cycles in the data (a best frequency at
+   an end of that range is no breath yet). Breathing is
    *present* when the explained harmonic part has a standard deviation above ``max(min_respiration_m,
    respiration_ratio * std(cardiac band))`` and explains at least ``min_explained`` of ``r``'s detrended
    variance (a slow drift or noise does not qualify); it switches off below half that amplitude (hysteresis).
@@ -30,7 +34,7 @@ combiner of Vaz & Thakor / Riviere's WFLC, solved in batch over the window inste
 6. **Tracking**: each phase goes through an alpha-beta tracker (:class:`_PhaseTracker`) that smooths the
    window estimates' noise; ``period_*`` is the tracker's.
 
-Before an estimate exists (~3 s for the heartbeat, ~1.3 breaths for breathing) the phase is 0 and
+Before an estimate exists (~3.4 s for the heartbeat, ~1.6 breaths for breathing at 0.17 Hz) the phase is 0 and
 ``period_h``/``period_d`` are NaN.
 """
 
