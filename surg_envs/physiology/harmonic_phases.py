@@ -16,7 +16,8 @@ combiner of Vaz & Thakor / Riviere's WFLC, solved in batch over the window inste
    is refined per window about ``1/T_h`` (parabolic minimum of the residual over ``f (1 + {-e, 0, e})``), so a
    heart rate that drifts within the autocorrelation window does not bias the phase at the window's end. Once
    breathing is found, its fit so far (step 5) is subtracted from the window first: over a heartbeat its
-   curvature would otherwise leak into the fundamental (measured: 0.013-0.024 -> 0.008-0.013 cycle rms).
+   curvature would otherwise leak into the fundamental (measured on in vivo-like tracks: 0.013-0.024 -> 0.011-0.013
+   cycle rms).
 3. **Cardiac phase**: ``Z_1(t) = Z^0 e^{2 pi i phi_h(t)}`` for a fixed complex 3-vector ``Z^0`` (the aligned
    mean of the fundamentals seen so far): ``phi_h(t) = arg <Z^0, Z_1(t)> / 2 pi``. The phase is that of the
    motion's fundamental, so the same phase means the same point of the waveform in every cycle (no fiducial
