@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from surg_envs.envs import heart_math as hm
 from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.envs.obs_layout import ObsLayout, symmetric
 from surg_envs.geometry import se3
@@ -17,7 +18,6 @@ from surg_envs.physiology.heart_signals import (ECG_DETECTORS, LEAD_IN_S, MOTION
                                                 HeartSignals)
 from surg_envs.physiology.recordings import FRAMES, REPLAYS
 from surg_envs.physiology.smooth_replay import END_MODES
-from surg_envs.tasks.heart_pose_cost import error_terms
 from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.validation import check_bool, check_choice, check_number
 
@@ -297,13 +297,13 @@ class BeatingHeartEnv(MujocoTaskEnv):
 
     def reference(self, t: float) -> tuple[float, np.ndarray]:
         """``(Delta, E)`` at time ``t``."""
-        delta, angle = self.delta0, self.rotation0
-        if self.reference_schedule == "fig4":
-            if t >= 7.0 - 1e-9:
-                angle += 90.0 * DEG
-            if t >= 14.0 - 1e-9:
-                delta = self.delta_after_fig4
-        return delta, se3.rot_z(angle)
+        turned, reduced = hm.reference_stage(self.reference_schedule, t)
+        return self.reference_values(bool(turned), bool(reduced))
+
+    def reference_values(self, turned: bool, reduced: bool) -> tuple[float, np.ndarray]:
+        """``(Delta, E)`` of a stage of the reference schedule (:func:`heart_math.reference_stage`)."""
+        return (self.delta_after_fig4 if reduced else self.delta0,
+                se3.rot_z(self.rotation0 + 90.0 * DEG if turned else self.rotation0))
 
     # ------------------------------------------------------------------ hooks
     def _reset_task(self, options: dict) -> None:
@@ -366,12 +366,14 @@ class BeatingHeartEnv(MujocoTaskEnv):
         # ending the episode early is charged as if the tool stayed at the runaway distance until the horizon, so
         # that crashing is never cheaper than tracking badly (a plain -J would reward early termination)
         t = float(self.data.time)
-        remaining = max(0.0, round((self.horizon_s - t) / self.control_dt)) if terminated else 0.0
-        j_runaway = 0.5 * K_P * self.runaway_distance**2
-        if self.reward_form == "log":
-            return {"position": math.log1p(info["J_tran"]), "orientation": math.log1p(info["J_rot"]),
-                    "termination": remaining * math.log1p(j_runaway)}
-        return {"position": info["J_tran"], "orientation": info["J_rot"], "termination": remaining * j_runaway}
+        remaining = float(hm.remaining_steps(self.horizon_s, t, self.control_dt)) if terminated else 0.0
+        terms = hm.reward_terms(self.reward_form, info["J_tran"], info["J_rot"], remaining, self.j_runaway)
+        return {k: float(v) for k, v in terms.items()}
+
+    @property
+    def j_runaway(self) -> float:
+        """J_tran of an error of ``runaway_distance`` (Eq. 12)."""
+        return 0.5 * K_P * self.runaway_distance**2
 
     def _truncation_reason(self) -> str:
         end = self.signals.end_time
@@ -408,11 +410,9 @@ class BeatingHeartEnv(MujocoTaskEnv):
         q_r, p_r = self.physics.tool_pose()
         phi_d, phi_h = sig.phases(t)[2:]
         # relative errors of Eq. 12 from the measured heart pose
-        r_m = se3.quat_to_mat(q_m)
-        r_rel = r_m.T @ se3.quat_to_mat(q_r)
-        p_rel = r_m.T @ (p_r - p_m)
-        pos_err = p_rel - self._delta * r_rel[:, 2]
-        rot_err = se3.rotvec_from_quat(se3.mat_to_quat(self._e.T @ r_rel))
+        r_rel, p_rel = hm.relative_pose(q_m, p_m, q_r, p_r)
+        pos_err = hm.position_error(r_rel, p_rel, self._delta)
+        rot_err = hm.rotation_error(self._e_quat, q_m, q_r)
         parts = [p_m, se3.quat_canonical(q_m), p_r, se3.quat_canonical(q_r), self.physics.tool_twist(),
                  [self._delta], self._e_quat, [math.sin(2 * math.pi * phi_d), math.cos(2 * math.pi * phi_d)],
                  [math.sin(2 * math.pi * phi_h), math.cos(2 * math.pi * phi_h)], [sig.ecg_at(t)], pos_err, rot_err]
@@ -426,10 +426,9 @@ class BeatingHeartEnv(MujocoTaskEnv):
 
     def _info(self) -> dict:
         t = float(self.data.time)
-        h_rel = self.relative_pose(t)
-        j_tran, j_rot = error_terms(h_rel, self._delta, self._e, K_P, self._k_rot)  # Eq. 12
-        err = h_rel[:3, 3] - self._delta * h_rel[:3, 2]
-        cos_angle = (np.trace(self._e.T @ h_rel[:3, :3]) - 1.0) / 2.0
+        q_h, p_h = self._heart_now
+        q_r, p_r = self.physics.tool_pose()
+        err = hm.pose_errors(q_h, p_h, q_r, p_r, self._delta, self._e, K_P, self._k_rot)  # Eq. 12
         phi_d, phi_h, obs_d, obs_h = self.signals.phases(t)
         extra = {}
         rec = self.signals.recording
@@ -437,9 +436,9 @@ class BeatingHeartEnv(MujocoTaskEnv):
             k = min(int(np.searchsorted(rec.t - rec.t[0], t)), rec.t.size - 1)
             extra["deformation_rms_mm"] = float(rec.deformation_rms[k] * 1e3)
         return {**extra,
-            "position_error_mm": float(np.linalg.norm(err) * 1e3),
-            "orientation_error_deg": float(math.degrees(math.acos(min(1.0, max(-1.0, cos_angle))))),
-            "J": j_tran + j_rot, "J_tran": j_tran, "J_rot": j_rot,
+            "position_error_mm": float(err["position_error_mm"]),
+            "orientation_error_deg": float(err["orientation_error_deg"]),
+            "J": float(err["J_tran"] + err["J_rot"]), "J_tran": float(err["J_tran"]), "J_rot": float(err["J_rot"]),
             "delta_m": self._delta, "true_ventilator_phase": phi_d, "true_cardiac_phase": phi_h,
             "observed_ventilator_phase": obs_d, "observed_cardiac_phase": obs_h,
             "phase_source": dict(self.signals.phase_source), "time_s": t, "sim_unstable": False,

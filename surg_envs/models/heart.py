@@ -51,21 +51,32 @@ class HeartToolPhysics:
     def tool_twist(self) -> np.ndarray:
         """``T_r^{0,0} = (omega, p_dot - omega x p)`` in the world frame."""
         d = self.data
-        r = se3.quat_to_mat(d.qpos[self._quat])
-        w = r @ d.qvel[self._omega]
-        return se3.twist_from_motion(d.qpos[self._pos], d.qvel[self._vel], w)
+        return tool_twist(d.qpos[self._quat], d.qpos[self._pos], d.qvel[self._omega], d.qvel[self._vel])
 
     def apply_spatial_acceleration(self, acc: np.ndarray) -> None:
-        """Eq. 20: the generalised force of the free joint giving spatial acceleration ``acc = (alpha, a)``:
-        ``p_ddot = a + alpha x p + omega x p_dot``, ``omega_dot = alpha``; Newton-Euler about the centre of mass
-        (at the body origin): ``f = m p_ddot``, ``tau = I R^T alpha + w_b x I w_b``."""
+        """Eq. 20 (:func:`spatial_acceleration_force`) written into ``qfrc_applied``."""
         d = self.data
-        p, p_dot = d.qpos[self._pos], d.qvel[self._vel]
-        r = se3.quat_to_mat(d.qpos[self._quat])
-        w_b = d.qvel[self._omega]
-        w = r @ w_b
-        alpha, a = acc[:3], acc[3:]
-        p_ddot = a + se3.cross(alpha, p) + se3.cross(w, p_dot)
-        d.qfrc_applied[self._vel] = self.tool_mass * p_ddot
-        inertia = self.tool_inertia
-        d.qfrc_applied[self._omega] = inertia * (r.T @ alpha) + se3.cross(w_b, inertia * w_b)
+        d.qfrc_applied[self._vel.start:self._omega.stop] = spatial_acceleration_force(
+            d.qpos[self._quat], d.qpos[self._pos], d.qvel[self._omega], d.qvel[self._vel], acc, self.tool_mass,
+            self.tool_inertia)
+
+
+def tool_twist(quat, pos, omega_b, p_dot) -> np.ndarray:
+    """``T_r^{0,0} = (omega, p_dot - omega x p)`` of the tool's free joint (``omega = R omega_b``; batched over
+    leading dimensions: the single env and the native vector env call this)."""
+    r = se3.quat_to_mat(quat)
+    w = np.einsum("...ij,...j->...i", r, omega_b)
+    return se3.twist_from_motion(pos, p_dot, w)
+
+
+def spatial_acceleration_force(quat, pos, omega_b, p_dot, acc, mass: float, inertia: np.ndarray) -> np.ndarray:
+    """Eq. 20: the free joint's generalised force ``(f, tau)`` giving spatial acceleration ``acc = (alpha, a)``:
+    ``p_ddot = a + alpha x p + omega x p_dot``, ``omega_dot = alpha``; Newton-Euler about the centre of mass (at
+    the body origin): ``f = m p_ddot``, ``tau = I R^T alpha + w_b x I w_b`` (batched over leading dimensions)."""
+    r = se3.quat_to_mat(quat)
+    w = np.einsum("...ij,...j->...i", r, omega_b)
+    acc = np.asarray(acc, dtype=float)
+    alpha, a = acc[..., :3], acc[..., 3:]
+    p_ddot = a + se3.cross(alpha, pos) + se3.cross(w, p_dot)
+    tau = inertia * np.einsum("...ji,...j->...i", r, alpha) + se3.cross(omega_b, inertia * omega_b)
+    return np.concatenate([mass * p_ddot, tau], axis=-1)

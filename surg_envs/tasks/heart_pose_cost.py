@@ -14,8 +14,16 @@ def error_terms(h_rel: np.ndarray, delta: float, e: np.ndarray, k_p: float, k) -
     """The two parts of Eq. 12 for ``H_r^h = h_rel``: ``(J_tran, J_rot) = (1/2 k_p |p - Delta r_z|^2,
     sum_i k_i (1 - e_i^T r_i))``."""
     r, p = h_rel[:3, :3], h_rel[:3, 3]
-    err = p - delta * r[:, 2]
-    return 0.5 * k_p * float(err @ err), float(sum(k[i] * (1.0 - e[:, i] @ r[:, i]) for i in range(3)))
+    j_tran, j_rot = error_terms_batch(r, p - delta * r[:, 2], e, k_p, k)
+    return float(j_tran), float(j_rot)
+
+
+def error_terms_batch(r: np.ndarray, err: np.ndarray, e: np.ndarray, k_p: float, k) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 12's two parts over a batch: ``r`` the rotations ``R_r^h`` ``(..., 3, 3)``, ``err = p - Delta r_z``
+    ``(..., 3)``, ``e`` the desired ``E`` (broadcast): ``(1/2 k_p |err|^2, sum_i k_i (1 - e_i^T r_i))``."""
+    j_tran = 0.5 * k_p * np.einsum("...i,...i->...", err, err)
+    j_rot = np.sum(np.asarray(k, dtype=float) * (1.0 - np.einsum("...ji,...ji->...i", e, r)), axis=-1)
+    return j_tran, j_rot
 
 
 def error_function(h_rel: np.ndarray, delta: float, e: np.ndarray, k_p: float, k) -> float:

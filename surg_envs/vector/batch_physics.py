@@ -69,12 +69,17 @@ def default_threads(num_envs: int) -> int:
 class BatchPhysics:
     """N envs of one scene stepped ``n_substeps`` physics steps per control step by ``mujoco.rollout``.
 
-    Arrays (``N`` rows): ``state`` (full physics state), ``warmstart`` (``qacc_warmstart``), ``ctrl``,
+    Arrays (``N`` rows): ``state`` (full physics state), ``warmstart`` (``qacc_warmstart``), ``ctrl`` (the inputs
+    of ``control_spec``, in MuJoCo's state order),
     ``sensordata`` (the last substep's sensor row). ``models`` holds one ``MjModel`` per env.
     """
 
-    def __init__(self, model: mujoco.MjModel, num_envs: int, n_substeps: int, nthread: int | None = None):
+    def __init__(self, model: mujoco.MjModel, num_envs: int, n_substeps: int, nthread: int | None = None,
+                 control_spec: int = CTRL):
         self.num_envs = int(num_envs)
+        #: the user inputs held over a control step (``mjtState`` bits: ``mjSTATE_CTRL`` for the trocar arm's
+        #: actuators; the heart's applied generalised force and mocap pose)
+        self.control_spec = int(control_spec)
         self.n_substeps = int(n_substeps)
         self.nthread = default_threads(self.num_envs) if nthread is None else int(nthread)
         self.models = [copy.deepcopy(model) for _ in range(self.num_envs)]
@@ -87,11 +92,12 @@ class BatchPhysics:
         n = self.num_envs
         self.state = np.zeros((n, self.nstate))
         self.warmstart = np.zeros((n, m.nv))
-        self.ctrl = np.zeros((n, m.nu))
+        self.nctrl = mujoco.mj_stateSize(m, self.control_spec)
+        self.ctrl = np.zeros((n, self.nctrl))
         self.sensordata = np.zeros((n, m.nsensordata))
         self._out_state = np.zeros((n, self.n_substeps, self.nstate))
         self._out_sensor = np.zeros((n, self.n_substeps, m.nsensordata))
-        self._control = np.zeros((n, self.n_substeps, m.nu))
+        self._control = np.zeros((n, self.n_substeps, self.nctrl))
         self._pool = rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
         self._scratch = [mujoco.MjData(m) for _ in range(max(1, self.nthread))]
 
@@ -100,7 +106,7 @@ class BatchPhysics:
         """Copy env ``i``'s state, warm start, controls and sensors from an ``MjData`` (after its reset)."""
         mujoco.mj_getState(self.models[i], data, self.state[i], FULL)
         self.warmstart[i] = data.qacc_warmstart
-        self.ctrl[i] = data.ctrl
+        mujoco.mj_getState(self.models[i], data, self.ctrl[i], self.control_spec)
         self.sensordata[i] = data.sensordata
 
     @property
@@ -137,7 +143,7 @@ class BatchPhysics:
         if n == 0:
             return np.ones(0, dtype=bool)
         t_expected = state0[:, 0] + self.n_substeps * self.dt
-        self._pool.rollout(models, self._scratch, np.ascontiguousarray(state0), control, control_spec=CTRL, skip_checks=True,
+        self._pool.rollout(models, self._scratch, np.ascontiguousarray(state0), control, control_spec=self.control_spec, skip_checks=True,
                            nstep=self.n_substeps, initial_warmstart=np.ascontiguousarray(warm), state=out_s,
                            sensordata=out_d, chunk_size=max(1, n // (max(1, self.nthread) * 4)))
         last = out_s[:, -1]
