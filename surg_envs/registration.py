@@ -75,6 +75,8 @@ _CLAMPING_POLICIES = MappingProxyType({
 _CLAMPING_METRICS = ("episode_return", "clamp_success", "feature_error_px", "phi_error_deg", "alpha_error_px",
                      "time_to_converge_s", "max_lateral_force_N", "max_tissue_force_N", "cost")
 
+#: BeatingHeart's vector entry point: native for the synthetic inputs, the SyncVectorEnv fallback with recordings
+HEART_VECTOR = "surg_envs.vector.heart:make_beating_heart_vector_env"
 ENVS: tuple[EnvEntry, ...] = (
     EnvEntry(
         id=f"{NAMESPACE}/TrocarTeleop-v0",
@@ -110,7 +112,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
-        vector_entry_point="surg_envs.vector.fallback:BeatingHeartSyncVectorEnv",
+        vector_entry_point=HEART_VECTOR,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/CleaningSuction-v0",
@@ -132,6 +134,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
+        vector_entry_point=HEART_VECTOR,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/VesselClamping-v0",
@@ -153,6 +156,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
+        vector_entry_point=HEART_VECTOR,
     ),
 )
 _BY_ID = {e.id: e for e in ENVS}

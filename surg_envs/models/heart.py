@@ -51,14 +51,16 @@ class HeartToolPhysics:
     def tool_twist(self) -> np.ndarray:
         """``T_r^{0,0} = (omega, p_dot - omega x p)`` in the world frame."""
         d = self.data
-        return tool_twist(d.qpos[self._quat], d.qpos[self._pos], d.qvel[self._omega], d.qvel[self._vel])
+        return tool_twist(d.qpos[None, self._quat], d.qpos[None, self._pos], d.qvel[None, self._omega],
+                          d.qvel[None, self._vel])[0]
 
     def apply_spatial_acceleration(self, acc: np.ndarray) -> None:
         """Eq. 20 (:func:`spatial_acceleration_force`) written into ``qfrc_applied``."""
         d = self.data
+        # a batch of one: bit for bit the native vector env's force (the physics sees no rounding difference)
         d.qfrc_applied[self._vel.start:self._omega.stop] = spatial_acceleration_force(
-            d.qpos[self._quat], d.qpos[self._pos], d.qvel[self._omega], d.qvel[self._vel], acc, self.tool_mass,
-            self.tool_inertia)
+            d.qpos[None, self._quat], d.qpos[None, self._pos], d.qvel[None, self._omega], d.qvel[None, self._vel],
+            np.asarray(acc, dtype=float)[None], self.tool_mass, self.tool_inertia)[0]
 
 
 def tool_twist(quat, pos, omega_b, p_dot) -> np.ndarray:

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from surg_envs.physiology.timing import CycleSchedule
+from surg_envs.physiology.timing import CycleSchedule, ramp_phase
+
+#: the largest phase the monitor reports
+MONITOR_PHASE_TOP = 1.0 - 1e-9
 
 # P, Q, R, S, T waves: (time offset from the R peak in s at RR = 1 s, amplitude mV, width s); offsets of P and T
 # scale with sqrt(RR) (Bazett), the QRS does not
@@ -113,5 +116,18 @@ class MonitorPhase:
         if k < 0:
             return 0.0
         rr = self.peak_times[k] - self.peak_times[k - 1] if k >= 1 else self.nominal_period
-        return float(min(max((t - self.peak_times[k]) / rr, 0.0), 1.0 - 1e-9))
+        return float(ramp_phase(t, self.peak_times[k], rr, MONITOR_PHASE_TOP))
+
+
+def monitor_phases(peak_times: np.ndarray, detect_times: np.ndarray, nominal_period: float, t: np.ndarray
+                   ) -> np.ndarray:
+    """:meth:`MonitorPhase.phase` for a batch: row ``i`` holds monitor ``i``'s peak and detection times padded with
+    ``inf``, ``t`` one time per row."""
+    t = np.asarray(t, dtype=float)
+    k = np.count_nonzero(detect_times <= t[:, None], axis=1) - 1
+    rows = np.arange(t.size)
+    kk = np.maximum(k, 0)
+    prev = peak_times[rows, np.maximum(kk - 1, 0)]
+    rr = np.where(kk >= 1, peak_times[rows, kk] - prev, nominal_period)
+    return np.where(k < 0, 0.0, ramp_phase(t, peak_times[rows, kk], rr, MONITOR_PHASE_TOP))
 

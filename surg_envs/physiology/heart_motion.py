@@ -39,8 +39,10 @@ class PeriodicComponent:
         k = np.arange(1, self.rot_cos.shape[0] + 1)
         ang = 2.0 * np.pi * phi[..., None] * k
         c, s = np.cos(ang) - 1.0, np.sin(ang)
-        r = c @ self.rot_cos + s @ self.rot_sin
-        p = c @ self.pos_cos + s @ self.pos_sin
+        # einsum, not matmul: the same summation for any batch size (BLAS blocks large batches differently), so a
+        # batch of N poses equals N single ones bit for bit
+        r = np.einsum("...k,kj->...j", c, self.rot_cos) + np.einsum("...k,kj->...j", s, self.rot_sin)
+        p = np.einsum("...k,kj->...j", c, self.pos_cos) + np.einsum("...k,kj->...j", s, self.pos_sin)
         scale = np.asarray(scale, dtype=float)[..., None]
         return r * scale, p * scale
 

@@ -228,7 +228,10 @@ class HeartSignals:
         """True ``(quat, pos)`` of the area of interest at time ``t``."""
         if self.recording is not None:
             return self.recording.pose_at(t)
-        return self.motion.pose(self.breaths.phase(t), self.beats.phase(t), self.beats.amplitude(t))
+        # evaluated as a batch of one: bit for bit what the native vector env computes for this episode
+        q, p = self.motion.pose(np.atleast_1d(self.breaths.phase(t)), np.atleast_1d(self.beats.phase(t)),
+                                np.atleast_1d(self.beats.amplitude(t)))
+        return q[0], p[0]
 
     def twist(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """True twist ``T_h^{0,0}`` and its time derivative: analytic for a spline-replayed recording, else by
@@ -236,15 +239,22 @@ class HeartSignals:
         if self.recording is not None and self.recording.spline is not None:
             return self.recording.twist_at(t)
         h = FD_STEP
-        (qm, pm), (q0, p0), (qp, pp) = self.pose(t - h), self.pose(t), self.pose(t + h)
-        qm = qm if qm @ q0 >= 0 else -qm
-        qp = qp if qp @ q0 >= 0 else -qp
-        q_dot, q_ddot = (qp - qm) / (2 * h), (qp - 2 * q0 + qm) / (h * h)
-        p_dot, p_ddot = (pp - pm) / (2 * h), (pp - 2 * p0 + pm) / (h * h)
-        w = se3.quat_angular_velocity(q0, q_dot)
-        w_dot = se3.quat_angular_acceleration(q0, q_ddot)
-        return se3.twist_from_motion(p0, p_dot, w), se3.twist_dot_from_motion(p0, p_dot, p_ddot, w, w_dot)
+        return twist_by_central_differences(self.pose(t - h), self.pose(t), self.pose(t + h), h)
 
     def ecg_at(self, t: float) -> float:
         """The latest ECG sample at ``t`` (mV)."""
         return self.ecg[min(int(np.searchsorted(self.ecg_t, t, side="right")) - 1, self.ecg.size - 1)]
+
+
+def twist_by_central_differences(before, now, after, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Twist ``T^{0,0}`` and its time derivative from the poses ``(quat, pos)`` at ``t - h``, ``t``, ``t + h``
+    (central differences; quaternions taken to the hemisphere of the middle one; batched over leading
+    dimensions)."""
+    (qm, pm), (q0, p0), (qp, pp) = before, now, after
+    qm = np.where(np.sum(qm * q0, axis=-1, keepdims=True) >= 0, qm, -qm)
+    qp = np.where(np.sum(qp * q0, axis=-1, keepdims=True) >= 0, qp, -qp)
+    q_dot, q_ddot = (qp - qm) / (2 * h), (qp - 2 * q0 + qm) / (h * h)
+    p_dot, p_ddot = (pp - pm) / (2 * h), (pp - 2 * p0 + pm) / (h * h)
+    w = se3.quat_angular_velocity(q0, q_dot)
+    w_dot = se3.quat_angular_acceleration(q0, q_ddot)
+    return se3.twist_from_motion(p0, p_dot, w), se3.twist_dot_from_motion(p0, p_dot, p_ddot, w, w_dot)

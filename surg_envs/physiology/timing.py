@@ -10,6 +10,26 @@ from __future__ import annotations
 import numpy as np
 
 
+#: the largest phase a cycle reports (the phase lies in [0, 1))
+CYCLE_PHASE_TOP = 1.0 - 1e-12
+
+
+def ramp_phase(t, t0, length, top: float):
+    """The linear phase ramp of the paper's footnote, ``(t - t0) / length`` clipped to ``[0, top]`` (scalars, or
+    arrays over a batch: the single env's schedules and the native vector env's padded rows call this)."""
+    if np.ndim(t) == 0 and np.ndim(t0) == 0 and np.ndim(length) == 0:
+        return min(max((float(t) - t0) / length, 0.0), top)
+    return np.clip((np.asarray(t) - t0) / length, 0.0, top)
+
+
+def padded_cycle_index(starts: np.ndarray, sizes: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """:meth:`CycleSchedule.index` for a batch: row ``i`` of ``starts`` holds schedule ``i``'s ``sizes[i]`` start
+    times padded with ``inf``; ``t`` one time per row. ``searchsorted(side="right") - 1`` is the count of starts
+    ``<= t`` minus one (exactly, ties included), clipped to ``[0, size - 2]``."""
+    k = np.count_nonzero(starts <= np.asarray(t)[:, None], axis=1) - 1
+    return np.clip(k, 0, sizes - 2)
+
+
 class CycleSchedule:
     """Cycle start times ``t_0 < t_1 < ...``; ``phase(t) = (t - t_k) / (t_{k+1} - t_k)`` on ``[t_k, t_{k+1})``."""
 
@@ -29,9 +49,7 @@ class CycleSchedule:
     def phase(self, t):
         k = self.index(t)
         t0, t1 = self.starts[k], self.starts[k + 1]
-        if np.ndim(t) == 0:
-            return min(max((float(t) - t0) / (t1 - t0), 0.0), 1.0 - 1e-12)
-        return np.clip((np.asarray(t) - t0) / (t1 - t0), 0.0, 1.0 - 1e-12)
+        return ramp_phase(t, t0, t1 - t0, CYCLE_PHASE_TOP)
 
     def amplitude(self, t) -> np.ndarray:
         return self.amplitudes[self.index(t)]

@@ -95,6 +95,8 @@ class BatchPhysics:
         self.nctrl = mujoco.mj_stateSize(m, self.control_spec)
         self.ctrl = np.zeros((n, self.nctrl))
         self.sensordata = np.zeros((n, m.nsensordata))
+        self.pre_last = np.zeros((n, self.nstate))
+        self.last_ctrl = np.zeros((n, self.nctrl))
         self._out_state = np.zeros((n, self.n_substeps, self.nstate))
         self._out_sensor = np.zeros((n, self.n_substeps, m.nsensordata))
         self._control = np.zeros((n, self.n_substeps, self.nctrl))
@@ -152,6 +154,10 @@ class BatchPhysics:
             stable &= np.isfinite(last[:, self._act]).all(axis=1)
         self.state[rows] = last
         self.sensordata[rows] = out_d[:, -1]
+        # the state before the last substep and the inputs held: the last substep's qacc can be recomputed from
+        # them bit for bit (``mj_forward``) by an env that continues one row outside the rollout
+        self.pre_last[rows] = out_s[:, -2] if self.n_substeps > 1 else state0
+        self.last_ctrl[rows] = ctrl
         if self.n_substeps > 1:
             self.warmstart[rows] = (last[:, self._qvel] - out_s[:, -2, self._qvel]) / self.dt
         else:

@@ -24,7 +24,8 @@ class SyncFallbackVectorEnv(SyncVectorEnv):
     env_entry_point: str
     native = False
 
-    def __init__(self, num_envs: int = 1, *, autoreset_mode="next_step", **kwargs):
+    def __init__(self, num_envs: int = 1, *, autoreset_mode="next_step", nthread: int | None = None, **kwargs):
+        # ``nthread`` (the native envs' rollout threads) means nothing here: the envs step one after another
         n = int(check_number("num_envs", num_envs, 1, 1e5))
         mode = {v: k for k, v in _MODES.items()}.get(autoreset_mode, autoreset_mode)
         cls = load_object(self.env_entry_point)

@@ -1,0 +1,107 @@
+"""The synthetic heart signals of N episodes as arrays (the native vector env's state, ``surg_envs/vector/heart.py``).
+
+Each episode is drawn by the single env's own code (:meth:`HeartSignals.reset` with that env's generator) and
+loaded row by row: breath and beat start times, beat amplitudes and the monitor's R-peak and detection times as
+``(N, K)`` rows padded with ``inf``, the ECG samples as ``(N, M)`` on the shared sample grid. Queries take the
+envs' rows ``idx`` and one time per row, and evaluate the same functions the single env's objects call
+(``timing.ramp_phase``, ``ecg.monitor_phases``, ``HeartMotionModel.pose`` (Eq. 7), ``twist_by_central_differences``),
+with exact batched equivalents of their ``searchsorted`` look-ups.
+
+Only the synthetic path (motion model, simulated ECG) is batched: an env with a recording or a supplied ECG is
+refused (:func:`is_synthetic`; the vector entry point then falls back to the single envs).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from surg_envs.physiology.ecg import monitor_phases
+from surg_envs.physiology.heart_motion import HeartMotionModel
+from surg_envs.physiology.heart_signals import FD_STEP, HeartSignals, twist_by_central_differences
+from surg_envs.physiology.timing import CYCLE_PHASE_TOP, padded_cycle_index, ramp_phase
+
+
+def is_synthetic(signals: HeartSignals) -> bool:
+    """Whether the signals come from the motion model and the simulated ECG (no recording, no supplied ECG)."""
+    return signals.recording is None and signals.user_ecg is None
+
+
+class PaddedRows:
+    """``(N, K)`` float rows of different lengths, padded with ``fill``; ``K`` grows as needed."""
+
+    def __init__(self, num_envs: int, fill: float = np.inf, capacity: int = 8):
+        self.fill = fill
+        self.a = np.full((num_envs, capacity), fill)
+        self.size = np.zeros(num_envs, dtype=np.int64)
+
+    def set(self, i: int, values: np.ndarray) -> None:
+        values = np.asarray(values, dtype=float)
+        if values.size > self.a.shape[1]:
+            grow = np.full((self.a.shape[0], 2 * values.size - self.a.shape[1]), self.fill)
+            self.a = np.concatenate([self.a, grow], axis=1)
+        self.a[i] = self.fill
+        self.a[i, :values.size] = values
+        self.size[i] = values.size
+
+
+class BatchHeartSignals:
+    """Heart pose, phases and ECG of N synthetic episodes (module docstring)."""
+
+    def __init__(self, motion: HeartMotionModel, num_envs: int, heart_period: float):
+        self.motion = motion
+        self.heart_period = float(heart_period)
+        self.breaths = PaddedRows(num_envs)
+        self.beats = PaddedRows(num_envs)
+        self.beat_amplitudes = PaddedRows(num_envs, fill=1.0)
+        self.peaks = PaddedRows(num_envs)
+        self.detections = PaddedRows(num_envs)
+        self.ecg_t: np.ndarray | None = None
+        self.ecg: np.ndarray | None = None
+        self.num_envs = num_envs
+
+    def load(self, i: int, sig: HeartSignals) -> None:
+        """Copy episode ``i``'s signals (after ``sig.reset(rng)``)."""
+        if not is_synthetic(sig):
+            raise ValueError("BatchHeartSignals holds synthetic signals only (no recording, no supplied ECG)")
+        self.breaths.set(i, sig.breaths.starts)
+        self.beats.set(i, sig.beats.starts)
+        self.beat_amplitudes.set(i, sig.beats.amplitudes)
+        self.peaks.set(i, sig.monitor.peak_times)
+        self.detections.set(i, sig.monitor.detect_times)
+        if self.ecg_t is None:
+            self.ecg_t = sig.ecg_t.copy()
+            self.ecg = np.zeros((self.num_envs, sig.ecg_t.size))
+        elif sig.ecg_t.size != self.ecg_t.size or not np.array_equal(sig.ecg_t, self.ecg_t):
+            raise ValueError("the simulated ECGs of a batch must share one sample grid")
+        self.ecg[i] = sig.ecg
+
+    def _cycle(self, rows: PaddedRows, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        starts = rows.a[idx]
+        k = padded_cycle_index(starts, rows.size[idx], t)
+        r = np.arange(len(idx))
+        t0, t1 = starts[r, k], starts[r, k + 1]
+        return k, ramp_phase(t, t0, t1 - t0, CYCLE_PHASE_TOP)
+
+    def phases(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(true phi_d, true phi_h, observed phi_d, observed phi_h)`` (the ventilator reports the true phi_d)."""
+        _, phi_d = self._cycle(self.breaths, idx, t)
+        _, phi_h = self._cycle(self.beats, idx, t)
+        obs_h = monitor_phases(self.peaks.a[idx], self.detections.a[idx], self.heart_period, t)
+        return phi_d, phi_h, phi_d, obs_h
+
+    def pose(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """True ``(quat, pos)`` of the area of interest, Eq. 7."""
+        _, phi_d = self._cycle(self.breaths, idx, t)
+        k, phi_h = self._cycle(self.beats, idx, t)
+        amp = self.beat_amplitudes.a[idx, k]
+        return self.motion.pose(phi_d, phi_h, amp)
+
+    def twist(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """True twist and its derivative by central differences (as :meth:`HeartSignals.twist`)."""
+        h = FD_STEP
+        return twist_by_central_differences(self.pose(idx, t - h), self.pose(idx, t), self.pose(idx, t + h), h)
+
+    def ecg_at(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The latest ECG sample at ``t`` (mV), as :meth:`HeartSignals.ecg_at`."""
+        j = np.minimum(np.searchsorted(self.ecg_t, t, side="right") - 1, self.ecg_t.size - 1)
+        return self.ecg[idx, j]

@@ -1,0 +1,121 @@
+"""What every native vector env shares: argument checks, per-env generators and seeding, Gymnasium 1.x autoreset
+(next-step by default, same-step with ``final_obs``/``final_info``) and the batched ``info`` export.
+
+A subclass builds its template single env and batch state in ``_setup``, resets env ``i`` with the single env's
+code in ``_reset_one(i, options)`` (writing ``self._obs[i]`` and the ``info`` row) and steps the rows ``idx`` in
+``_step_rows(idx, actions, reward, terminated, truncated, info)``, writing the outputs in place.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from surg_envs.validation import check_action, check_choice, check_number
+from surg_envs.vector.batch_info import BatchInfo
+
+AUTORESET_MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP}
+
+
+def parse_vector_args(num_envs, autoreset_mode, nthread, render_mode) -> tuple[int, AutoresetMode, int | None]:
+    """Validate the vector env's own arguments (one-line errors naming the parameter)."""
+    n = int(check_number("num_envs", num_envs, 1, 1e5))
+    if render_mode is not None:
+        raise ValueError(f"render_mode must be None for the native vector env (got {render_mode!r}); use "
+                         "vectorization_mode='sync' to render")
+    mode = {v: k for k, v in AUTORESET_MODES.items()}.get(autoreset_mode, autoreset_mode)
+    mode = AUTORESET_MODES[check_choice("autoreset_mode", mode, tuple(AUTORESET_MODES))]
+    if nthread is not None:
+        nthread = int(check_number("nthread", nthread, 0, 1024))
+    return n, mode, nthread
+
+
+class NativeVectorEnv(VectorEnv):
+    """Base of the native vector envs (module docstring)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+    native = True
+
+    def _init_base(self, num_envs: int, autoreset_mode: AutoresetMode, obs_size: int) -> None:
+        self.num_envs = num_envs
+        self.autoreset_mode = autoreset_mode
+        self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
+        self.render_mode = None
+        self.spec = None
+        self._rngs: list[np.random.Generator | None] = [None] * num_envs
+        self._needs_reset = np.zeros(num_envs, dtype=bool)
+        self._obs = np.zeros((num_envs, obs_size), dtype=np.float32)
+        self._info: BatchInfo | None = None
+
+    def policy_params(self) -> dict:
+        """The single env's ``policy_params()`` (the same for every env of the batch)."""
+        return self.template.policy_params()
+
+    def _rng(self, i: int) -> np.random.Generator:
+        if self._rngs[i] is None:
+            self._rngs[i], _ = seeding.np_random(None)
+        return self._rngs[i]
+
+    def _store_info(self, i: int, info: dict) -> None:
+        if self._info is None:
+            self._info = BatchInfo(self.num_envs, info)
+        self._info.set_row(i, info)
+
+    def reset(self, *, seed=None, options: dict | None = None):
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        n = self.num_envs
+        if seed is not None:
+            seeds = [seed + i for i in range(n)] if isinstance(seed, (int, np.integer)) else list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed must be an int or a list of {n} ints, got {seed!r}")
+            for i, s in enumerate(seeds):
+                if s is not None and (mask is None or mask[i]):
+                    self._rngs[i], _ = seeding.np_random(int(s))
+        rows = range(n) if mask is None else np.flatnonzero(np.asarray(mask, dtype=bool))
+        for i in rows:
+            self._reset_one(int(i), options)
+            self._needs_reset[i] = False
+        return self._obs.copy(), self._info.as_dict()
+
+    def step(self, actions):
+        if self._info is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        n = self.num_envs
+        a = check_action(actions, self.action_space.shape)
+        reward = np.zeros(n)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        pending = np.flatnonzero(self._needs_reset)
+        for i in pending:
+            self._reset_one(int(i), {})
+        self._needs_reset[:] = False
+        act = np.flatnonzero(~np.isin(np.arange(n), pending)) if len(pending) else np.arange(n)
+        if len(act):
+            self._step_rows(act, a[act], reward, terminated, truncated, self._info.arrays)
+        obs_out = self._obs.copy()
+        out_info = self._info.as_dict()
+        ended = terminated | truncated
+        if ended.any():
+            if self.autoreset_mode == AutoresetMode.SAME_STEP:
+                final_obs = np.full(n, None, dtype=object)
+                for i in np.flatnonzero(ended):
+                    final_obs[i] = obs_out[i]
+                final_info = self._info.as_dict(ended)
+                for i in np.flatnonzero(ended):
+                    self._reset_one(int(i), {})
+                obs_out = self._obs.copy()
+                out_info = self._info.as_dict()
+                out_info.update(final_obs=final_obs, _final_obs=ended.copy(), final_info=final_info,
+                                _final_info=ended.copy())
+            else:
+                self._needs_reset = ended
+        return obs_out, reward, terminated, truncated, out_info
+
+    def _reset_one(self, i: int, options: dict) -> None:
+        raise NotImplementedError
+
+    def _step_rows(self, idx, actions, reward, terminated, truncated, info) -> None:
+        raise NotImplementedError

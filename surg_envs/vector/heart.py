@@ -1,0 +1,380 @@
+"""Native vector env of SurgEnvs/BeatingHeart-v0/-v1/-v2: N envs, one ``mujoco.rollout`` call per control step.
+
+The physics of all N tools advances in one :class:`~surg_envs.vector.batch_physics.BatchPhysics` call whose
+per-step inputs are each env's applied generalised force (Eq. 20's force for the commanded spatial acceleration)
+and its heart's mocap pose. The heart motion (Eq. 7), the phases, the ECG, the observation, the Eq. 12 cost and
+reward, the reference schedule and the terminations are NumPy over the batch, with the functions the single env
+calls (``surg_envs/envs/heart_math.py``, ``surg_envs/models/heart.py``, ``surg_envs/physiology/batch_signals.py``).
+Per-env Python in a step: each env's observation-noise draw from its own generator (per-env seeding), and the
+MuJoCo collision call (``mj_kinematics`` + ``mj_collision``, as the single env's ``update_contacts``) for the envs
+whose tool tip is near the heart: a conservative NumPy bound (tip sphere against the myocardium ellipsoid grown
+by the tip radius, :func:`near_contact`) proves ``ncon = 0`` for the others.
+
+Resets run the single env's code (a template :class:`BeatingHeartEnv` built with the same kwargs, so it validates
+them with the same errors) with env ``i``'s generator and episode count, then copy the state and the episode's
+signals into the batch.
+
+Native for the synthetic inputs (motion model, simulated ECG: every registered version's default). A recording
+(``heart_recording``) or a supplied ECG (``ecg``) goes through :func:`make_beating_heart_vector_env` to the
+documented fallback (``surg_envs/vector/fallback.py``: the single envs in a ``SyncVectorEnv``).
+
+Not reproduced from the single env's generic validity check: the constraint-force and passive/actuator-force
+limits (the rollout returns no ``efc_force``; the tool is a free body without actuators, whose only constraint is
+the heart contact that ends the episode); non-finite states, MuJoCo's own instability resets and runaway speeds
+are checked.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+from gymnasium.vector.utils import batch_space
+
+from surg_envs.envs import heart_math as hm
+from surg_envs.envs.beating_heart import K_P, BeatingHeartEnv
+from surg_envs.envs.mujoco_env import MAX_SPEED
+from surg_envs.geometry import se3
+from surg_envs.models.heart import spatial_acceleration_force, tool_twist
+from surg_envs.physiology.batch_signals import BatchHeartSignals, is_synthetic
+from surg_envs.physiology.heart_signals import LEAD_IN_S
+from surg_envs.vector.base import NativeVectorEnv, parse_vector_args
+from surg_envs.vector.batch_physics import FULL, BatchPhysics
+
+_ST = mujoco.mjtState
+CONTROL = int(_ST.mjSTATE_QFRC_APPLIED) | int(_ST.mjSTATE_MOCAP_POS) | int(_ST.mjSTATE_MOCAP_QUAT)
+#: slack of the contact bound (m): far above the collision routines' tolerances, far below the tip's 2 mm
+NEAR_PAD_M = 2e-4
+
+
+def collision_pairs(model: mujoco.MjModel) -> list[tuple[int, int]]:
+    """Geom pairs of different bodies whose contype/conaffinity let MuJoCo collide them (explicit pairs count
+    too)."""
+    pairs = [(int(model.pair_geom1[k]), int(model.pair_geom2[k])) for k in range(model.npair)]
+    for g1 in range(model.ngeom):
+        for g2 in range(g1 + 1, model.ngeom):
+            if model.geom_bodyid[g1] == model.geom_bodyid[g2]:
+                continue
+            if (model.geom_contype[g1] & model.geom_conaffinity[g2]) or (model.geom_contype[g2] &
+                                                                         model.geom_conaffinity[g1]):
+                pairs.append((g1, g2))
+    return pairs
+
+
+def near_contact(tip_centre, tip_radius: float, ell_centre, ell_rot, ell_size, margin: float) -> np.ndarray:
+    """Conservative contact test of a sphere and an ellipsoid (batched): False proves their distance exceeds
+    ``margin``. With ``x`` the sphere centre in the ellipsoid frame and ``A`` its semi-axes, any point within
+    ``d`` of the ellipsoid has ``|A^{-1} x| <= 1 + d / min(A)``."""
+    x = np.einsum("...ji,...j->...i", ell_rot, tip_centre - ell_centre)
+    s = np.linalg.norm(x / ell_size, axis=-1)
+    return s <= 1.0 + (tip_radius + np.asarray(margin) + NEAR_PAD_M) / float(np.min(ell_size))
+
+
+class BeatingHeartVectorEnv(NativeVectorEnv):
+    """``num_envs`` BeatingHeart envs stepped together (module docstring). Same semantics as ``SyncVectorEnv`` over
+    the single env (autoreset modes, ``info`` batching, env ``i`` seeded with ``seed + i``, the same kwarg and
+    action errors, the same trajectories). Args: ``num_envs``, ``nthread``, ``autoreset_mode`` and the single
+    env's kwargs (synthetic inputs only; see :func:`make_beating_heart_vector_env`)."""
+
+    def __init__(self, num_envs: int = 1, *, nthread: int | None = None, autoreset_mode="next_step",
+                 render_mode: str | None = None, **kwargs):
+        n, mode, nthread = parse_vector_args(num_envs, autoreset_mode, nthread, render_mode)
+        self.template = t = BeatingHeartEnv(**kwargs)
+        if not is_synthetic(t.signals):
+            raise ValueError("the native BeatingHeart vector env takes synthetic inputs only; with heart_recording "
+                             "or ecg use make_beating_heart_vector_env (the SyncVectorEnv fallback)")
+        self._init_base(n, mode, t.layout.size)
+        self.single_observation_space = t.observation_space
+        self.single_action_space = t.action_space
+        self.observation_space = batch_space(t.observation_space, n)
+        self.action_space = batch_space(t.action_space, n)
+        m = t.model
+        self.physics = ph = BatchPhysics(m, n, t.n_substeps, nthread, CONTROL)
+        tp = t.physics
+        self._qpos_pos, self._qpos_quat = tp._pos, tp._quat
+        self._qvel_lin, self._qvel_ang = tp._vel, tp._omega
+        self._frc = slice(tp._vel.start, tp._omega.stop)  # qfrc_applied columns of the tool's dofs
+        mo = m.nv + 3 * tp._mocap
+        self._mocap_pos = slice(mo, mo + 3)
+        mq = m.nv + 3 * m.nmocap + 4 * tp._mocap
+        self._mocap_quat = slice(mq, mq + 4)
+        self._mocap_id = tp._mocap
+        self._mocap_cols = np.r_[np.arange(mo, mo + 3), np.arange(mq, mq + 4)]
+        self.signals = BatchHeartSignals(t.motion, n, t.heart_period)
+        # reference stages: E and Delta of (turned, reduced)
+        e0, e1 = t.reference_values(False, False)[1], t.reference_values(True, False)[1]
+        self._e_mats = np.stack([e0, e1])
+        self._e_quats = np.stack([se3.mat_to_quat(e0), se3.mat_to_quat(e1)])
+        self._deltas = np.array([t.delta0, t.delta_after_fig4])
+        self._setup_contacts(m)
+        self._scratch = mujoco.MjData(m)
+        # per-env episode state
+        self.heart_q = np.zeros((n, 4))
+        self.heart_p = np.zeros((n, 3))
+        self.turned = np.zeros(n, dtype=bool)
+        self.reduced = np.zeros(n, dtype=bool)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.n_clipped = np.zeros(n, dtype=np.int64)
+        self.episodes = np.zeros(n, dtype=np.int64)
+        self._fresh = np.ones(n, dtype=bool)  # no step since the reset
+        self._exact: dict[int, mujoco.MjData] = {}  # envs stepped alone while the tool is near the heart
+        self._k_noise = 3 * (t.pose_noise_pos_m > 0) + 3 * (t.pose_noise_rot > 0)
+        self._horizon_steps = t.max_episode_steps
+        self._weights = t.rewards.weights
+        del ph
+
+    # ------------------------------------------------------------ contacts
+    def _setup_contacts(self, m: mujoco.MjModel) -> None:
+        """Cull the MuJoCo collision calls with :func:`near_contact` when the scene's only collision pair is the
+        tool tip's sphere and the myocardium's ellipsoid (as in ``beating_heart.xml``); else call MuJoCo for
+        every env."""
+        self._cull = None
+        pairs = collision_pairs(m)
+        if len(pairs) != 1:
+            return
+        g = mujoco.mjtGeom
+        a, b = pairs[0]
+        if m.geom_type[a] == g.mjGEOM_ELLIPSOID:
+            a, b = b, a
+        tool_body = m.body("tool").id
+        if (m.geom_type[a] != g.mjGEOM_SPHERE or m.geom_type[b] != g.mjGEOM_ELLIPSOID
+                or m.geom_bodyid[a] != tool_body or m.body_mocapid[m.geom_bodyid[b]] != self._mocap_id):
+            return
+        self._cull = {"tip_pos": m.geom_pos[a].copy(), "tip_quat": m.geom_quat[a].copy(),
+                      "tip_radius": float(m.geom_size[a, 0]), "ell_pos": m.geom_pos[b].copy(),
+                      "ell_quat": m.geom_quat[b].copy(), "ell_size": m.geom_size[b].copy(),
+                      "margin": float(m.geom_margin[a] + m.geom_margin[b])}
+
+    def _near(self, qpos: np.ndarray, heart_q: np.ndarray, heart_p: np.ndarray, pad=0.0) -> np.ndarray:
+        c = self._cull
+        if c is None:
+            return np.ones(len(qpos), dtype=bool)
+        r_tool = se3.quat_to_mat(qpos[:, self._qpos_quat])
+        tip = qpos[:, self._qpos_pos] + r_tool @ c["tip_pos"]
+        r_heart = se3.quat_to_mat(heart_q)
+        ell = heart_p + r_heart @ c["ell_pos"]
+        ell_rot = r_heart @ se3.quat_to_mat(c["ell_quat"])
+        return near_contact(tip, c["tip_radius"], ell, ell_rot, c["ell_size"], c["margin"] + pad)
+
+    def _travel(self, qvel: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """A bound on how far the tool tip can move in one control step (m): speed and the commanded
+        acceleration (the applied force's, ``f / m``), doubled, plus 1 mm."""
+        c = self._cull
+        arm = 0.0 if c is None else float(np.linalg.norm(c["tip_pos"]))
+        dt = self.template.control_dt
+        w = np.linalg.norm(qvel[:, self._qvel_ang], axis=1)
+        v = np.linalg.norm(qvel[:, self._qvel_lin], axis=1) + w * arm
+        frc = self.physics.ctrl[idx, self._frc]
+        acc = np.linalg.norm(frc[:, :3], axis=1) / self.template.physics.tool_mass + \
+            np.linalg.norm(frc[:, 3:] / self.template.physics.tool_inertia, axis=1) * arm + w * w * arm
+        return 2.0 * (v * dt + 0.5 * acc * dt * dt) + 1e-3
+
+    def _exact_step(self, i: int) -> bool:
+        """Step env ``i`` alone on its own ``MjData`` (``mj_step``, the single env's call), keeping its solver warm
+        start exact while the tool may touch the heart: a contact's solution depends on the warm start to the
+        solver's tolerance, so the rollout's warm start estimate would move the trajectory by ~1e-9. Entering
+        this mode, the warm start is the rollout's last substep's ``qacc``, recomputed bit for bit (``mj_forward``
+        from the state before that substep; it had no contact, so no solver) or, right after a reset, the
+        reset's own."""
+        ph = self.physics
+        m = ph.models[i]
+        d = self._exact.get(i)
+        if d is None:
+            d = self._exact[i] = mujoco.MjData(m)
+            if self._fresh[i]:
+                warm = ph.warmstart[i].copy()
+            else:
+                mujoco.mj_setState(m, d, ph.pre_last[i], FULL)
+                mujoco.mj_setState(m, d, ph.last_ctrl[i], CONTROL)
+                mujoco.mj_forward(m, d)
+                warm = d.qacc.copy()
+            mujoco.mj_setState(m, d, ph.state[i], FULL)
+            d.qacc_warmstart[:] = warm
+        mujoco.mj_setState(m, d, ph.ctrl[i], CONTROL)
+        t_expected = d.time + ph.n_substeps * ph.dt
+        mujoco.mj_step(m, d, nstep=ph.n_substeps)
+        mujoco.mj_getState(m, d, ph.state[i], FULL)
+        ph.warmstart[i] = d.qacc_warmstart
+        return abs(d.time - t_expected) <= 1e-9
+
+    def _contacts(self, idx: np.ndarray, qpos: np.ndarray, heart_q: np.ndarray, heart_p: np.ndarray) -> np.ndarray:
+        """``ncon`` after the heart moved (the single env's ``update_contacts``), MuJoCo's collision for the envs
+        the bound cannot clear."""
+        ncon = np.zeros(len(idx), dtype=np.int64)
+        near = np.flatnonzero(self._near(qpos, heart_q, heart_p))
+        d = self._scratch
+        for j in near:
+            m = self.physics.models[idx[j]]
+            d.qpos[:] = qpos[j]
+            d.mocap_pos[self._mocap_id] = heart_p[j]
+            d.mocap_quat[self._mocap_id] = heart_q[j]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            ncon[j] = d.ncon
+        return ncon
+
+    # --------------------------------------------------------------- reset
+    def _reset_one(self, i: int, options: dict) -> None:
+        t = self.template
+        t._np_random = self._rng(i)
+        t._episodes_started = int(self.episodes[i])
+        obs, info = t.reset(options=options or None)
+        self.episodes[i] = t._episodes_started
+        self.physics.load(i, t.data)
+        self.signals.load(i, t.signals)
+        self.heart_q[i], self.heart_p[i] = t._heart_now
+        turned, reduced = hm.reference_stage(t.reference_schedule, 0.0)
+        self.turned[i], self.reduced[i] = bool(turned), bool(reduced)
+        self.steps[i] = 0
+        self.n_clipped[i] = 0
+        self._fresh[i] = True
+        self._exact.pop(i, None)
+        self._obs[i] = obs
+        self._store_info(i, info)
+
+    # ---------------------------------------------------------------- step
+    def _tool(self, qpos, qvel):
+        return (qpos[:, self._qpos_quat], qpos[:, self._qpos_pos], qvel[:, self._qvel_ang],
+                qvel[:, self._qvel_lin])
+
+    def _step_rows(self, idx, a, reward, terminated, truncated, info) -> None:
+        t = self.template
+        ph = self.physics
+        clipped = np.clip(a, -1.0, 1.0)
+        self.n_clipped[idx] += (clipped != a).any(axis=1)
+        st = ph.state[idx]
+        qpos, qvel = st[:, 1:1 + ph.nq], st[:, ph._qvel]
+        tool = self._tool(qpos, qvel)
+        if t.action_mode == "acceleration":
+            acc = clipped * t._acc_scale
+        else:
+            acc = t.twist_gain * (clipped * t._vel_scale - tool_twist(*tool))
+        ph.ctrl[idx, self._frc] = spatial_acceleration_force(*tool, acc, t.physics.tool_mass, t.physics.tool_inertia)
+        t_before = st[:, 0]
+        near = self._near(qpos, self.heart_q[idx], self.heart_p[idx], self._travel(qvel, idx))
+        stable = np.ones(len(idx), dtype=bool)
+        if not near.all():
+            stable[~near] = ph.step(idx[~near])
+        for j in np.flatnonzero(near):
+            stable[j] = self._exact_step(int(idx[j]))
+        for i in idx[~near]:
+            self._exact.pop(int(i), None)
+        self._fresh[idx] = False
+        st = ph.state[idx]
+        qpos, qvel = st[:, 1:1 + ph.nq], st[:, ph._qvel]
+        time = st[:, 0]
+        invalid = ~stable | ~np.isfinite(st).all(axis=1)
+        invalid |= np.where(invalid, True, np.abs(np.nan_to_num(qvel)).max(axis=1) > MAX_SPEED)
+        self.steps[idx] += 1
+        # the heart moves to the new time; contacts against it
+        q_h, p_h = self.signals.pose(idx, time)
+        ncon = self._contacts(idx, qpos, q_h, p_h)
+        turned, reduced = hm.reference_stage(t.reference_schedule, time)
+        delta = self._deltas[reduced.astype(int)]
+        changed = (delta != self._deltas[self.reduced[idx].astype(int)]) | (turned != self.turned[idx])
+        e = self._e_mats[turned.astype(int)]
+        e_quat = self._e_quats[turned.astype(int)]
+        # observation
+        q_r, p_r = qpos[:, self._qpos_quat], qpos[:, self._qpos_pos]
+        if t.sensing_latency_s > 0:
+            q_m, p_m = self.signals.pose(idx, np.maximum(time - t.sensing_latency_s, -LEAD_IN_S))
+        else:
+            q_m, p_m = q_h, p_h
+        k = self._k_noise
+        if k:
+            z = np.stack([self._rngs[i].standard_normal(k) for i in idx])
+            if t.pose_noise_pos_m > 0:
+                p_m = p_m + t.pose_noise_pos_m * z[:, :3]
+            if t.pose_noise_rot > 0:
+                q_m = se3.quat_mul(se3.quat_from_rotvec(t.pose_noise_rot * z[:, k - 3:]), q_m)
+        phi_d, phi_h, obs_d, obs_h = self.signals.phases(idx, time)
+        r_rel, p_rel = hm.relative_pose(q_m, p_m, q_r, p_r)
+        cols = [p_m, se3.quat_canonical(q_m), p_r, se3.quat_canonical(q_r), tool_twist(*self._tool(qpos, qvel)),
+                delta[:, None], e_quat, np.sin(2 * math.pi * obs_d)[:, None], np.cos(2 * math.pi * obs_d)[:, None],
+                np.sin(2 * math.pi * obs_h)[:, None], np.cos(2 * math.pi * obs_h)[:, None],
+                self.signals.ecg_at(idx, time)[:, None], hm.position_error(r_rel, p_rel, delta),
+                hm.rotation_error(e_quat, q_m, q_r)]
+        if t.privileged:
+            tw, tw_dot = self.signals.twist(idx, time)
+            cols += [p_h, se3.quat_canonical(q_h), tw, tw_dot]
+        obs = np.concatenate(cols, axis=1).astype(np.float32)
+        np.clip(obs, t.layout.low, t.layout.high, out=obs)
+        # Eq. 12, terminations, reward
+        err = hm.pose_errors(q_h, p_h, q_r, p_r, delta, e, K_P, t._k_rot)
+        collision = ncon > 0
+        runaway = ~collision & (err["position_error_mm"] * 1e-3 > t.runaway_distance)
+        term = collision | runaway
+        remaining = np.where(term, hm.remaining_steps(t.horizon_s, time, t.control_dt), 0.0)
+        terms = hm.reward_terms(t.reward_form, err["J_tran"], err["J_rot"], remaining, t.j_runaway)
+        r = t.rewards.combine_batch(terms)
+        # the single env's order: a MuJoCo instability first; an invalid state unless the env terminated itself;
+        # then a non-finite observation or reward
+        bad = ~stable | (invalid & ~term) | ~np.isfinite(obs).all(axis=1) | ~np.isfinite(r)
+        ok = ~bad
+        good = idx[ok]
+        horizon = ok & ~term & (self.steps[idx] >= self._horizon_steps)
+        reasons = np.where(collision, "collision", np.where(runaway, "runaway", np.where(horizon, "horizon", "")))
+        # commit the rows that stepped validly
+        self._obs[good] = obs[ok]
+        ph.ctrl[np.ix_(good, self._mocap_cols)] = np.concatenate([p_h, q_h], axis=1)[ok]
+        self.heart_q[good], self.heart_p[good] = q_h[ok], p_h[ok]
+        self.turned[good], self.reduced[good] = turned[ok], reduced[ok]
+        reward[good] = r[ok]
+        terminated[good] = term[ok]
+        truncated[good] = horizon[ok]
+        info["position_error_mm"][good] = err["position_error_mm"][ok]
+        info["orientation_error_deg"][good] = err["orientation_error_deg"][ok]
+        info["J"][good] = (err["J_tran"] + err["J_rot"])[ok]
+        info["J_tran"][good] = err["J_tran"][ok]
+        info["J_rot"][good] = err["J_rot"][ok]
+        info["delta_m"][good] = delta[ok]
+        info["true_ventilator_phase"][good] = phi_d[ok]
+        info["true_cardiac_phase"][good] = phi_h[ok]
+        info["observed_ventilator_phase"][good] = obs_d[ok]
+        info["observed_cardiac_phase"][good] = obs_h[ok]
+        info["time_s"][good] = time[ok]
+        info["sim_unstable"][good] = False
+        info["true_heart_pos"][good] = p_h[ok]
+        info["reference_changed"][good] = changed[ok]
+        for name, v in terms.items():
+            info["reward_terms"][name][good] = np.broadcast_to(v, ok.shape)[ok]
+        info["termination_reason"][good] = reasons[ok]
+        info["unstable_reason"][good] = ""
+        info["n_clipped_actions"][good] = self.n_clipped[good]
+        info["is_success"][good] = horizon[ok]
+        if bad.any():
+            self._unstable_rows(idx[bad], t_before[bad] + t.control_dt, reward, truncated, info)
+
+    def _unstable_rows(self, rows, t_end, reward, truncated, info) -> None:
+        """The single env's ``_unstable_step``: the last valid observation and ``info``, truncated, flagged, the
+        reward of a terminating step from the last valid state (clock at the end of this step)."""
+        t = self.template
+        remaining = hm.remaining_steps(t.horizon_s, t_end, t.control_dt)
+        terms = hm.reward_terms(t.reward_form, info["J_tran"][rows], info["J_rot"][rows], remaining, t.j_runaway)
+        r = t.rewards.combine_batch(terms)
+        fine = np.isfinite(r)
+        reward[rows] = np.where(fine, r, 0.0)
+        truncated[rows] = True
+        for name, v in terms.items():
+            info["reward_terms"][name][rows] = np.where(fine, v, 0.0)
+        info["sim_unstable"][rows] = True
+        info["termination_reason"][rows] = "sim_unstable"
+        info["unstable_reason"][rows] = "unstable (batched physics: MuJoCo warning, non-finite or runaway state)"
+        info["n_clipped_actions"][rows] = self.n_clipped[rows]
+        info["is_success"][rows] = False
+
+    def close(self, **kwargs):
+        self.physics.close()
+        self.template.close()
+        super().close(**kwargs)
+
+
+def make_beating_heart_vector_env(num_envs: int = 1, **kwargs):
+    """BeatingHeart's vector entry point: the native :class:`BeatingHeartVectorEnv` for synthetic inputs, the
+    documented ``SyncVectorEnv`` fallback (``BeatingHeartSyncVectorEnv``) with a recording or a supplied ECG."""
+    if kwargs.get("heart_recording") is not None or kwargs.get("ecg") is not None:
+        from surg_envs.vector.fallback import BeatingHeartSyncVectorEnv
+
+        return BeatingHeartSyncVectorEnv(num_envs, **kwargs)
+    return BeatingHeartVectorEnv(num_envs, **kwargs)
