@@ -18,10 +18,12 @@ DEG = math.pi / 180.0
 FIG4_TURN_S, FIG4_DELTA_S = 7.0, 14.0
 
 
-def relative_pose(q_h, p_h, q_r, p_r) -> tuple[np.ndarray, np.ndarray]:
-    """``H_r^h = (H_h^0)^{-1} H_r^0`` (Eq. 11) from ``(quat, pos)`` poses: ``(R_r^h, p_r^h)``."""
-    rt = np.swapaxes(se3.quat_to_mat(q_h), -1, -2)
-    return rt @ se3.quat_to_mat(q_r), np.einsum("...ij,...j->...i", rt, np.asarray(p_r) - p_h)
+def relative_pose(q_h, p_h, q_r, p_r, r_h=None, r_r=None) -> tuple[np.ndarray, np.ndarray]:
+    """``H_r^h = (H_h^0)^{-1} H_r^0`` (Eq. 11) from ``(quat, pos)`` poses: ``(R_r^h, p_r^h)`` (``r_h``, ``r_r``:
+    the rotation matrices if already computed)."""
+    rt = np.swapaxes(se3.quat_to_mat(q_h) if r_h is None else r_h, -1, -2)
+    return rt @ (se3.quat_to_mat(q_r) if r_r is None else r_r), np.einsum("...ij,...j->...i", rt,
+                                                                          np.asarray(p_r) - p_h)
 
 
 def position_error(r_rel, p_rel, delta) -> np.ndarray:
@@ -34,10 +36,10 @@ def rotation_error(q_e, q_h, q_r) -> np.ndarray:
     return se3.rotvec_from_quat(se3.quat_mul(se3.quat_conj(q_e), se3.quat_mul(se3.quat_conj(q_h), q_r)))
 
 
-def pose_errors(q_h, p_h, q_r, p_r, delta, e, k_p: float, k) -> dict[str, np.ndarray]:
+def pose_errors(q_h, p_h, q_r, p_r, delta, e, k_p: float, k, r_h=None, r_r=None) -> dict[str, np.ndarray]:
     """Eq. 12 against the true heart pose: ``J_tran``, ``J_rot``, the position error (mm) and the angle of
     ``E^T R_r^h`` (deg), batched."""
-    r_rel, p_rel = relative_pose(q_h, p_h, q_r, p_r)
+    r_rel, p_rel = relative_pose(q_h, p_h, q_r, p_r, r_h, r_r)
     err = position_error(r_rel, p_rel, delta)
     j_tran, j_rot = error_terms_batch(r_rel, err, e, k_p, k)
     cos_angle = (np.einsum("...ji,...ji->...", e, r_rel) - 1.0) / 2.0

@@ -63,19 +63,20 @@ class HeartToolPhysics:
             np.asarray(acc, dtype=float)[None], self.tool_mass, self.tool_inertia)[0]
 
 
-def tool_twist(quat, pos, omega_b, p_dot) -> np.ndarray:
+def tool_twist(quat, pos, omega_b, p_dot, r=None) -> np.ndarray:
     """``T_r^{0,0} = (omega, p_dot - omega x p)`` of the tool's free joint (``omega = R omega_b``; batched over
-    leading dimensions: the single env and the native vector env call this)."""
-    r = se3.quat_to_mat(quat)
+    leading dimensions: the single env and the native vector env call this; ``r``: ``R(quat)`` if known)."""
+    r = se3.quat_to_mat(quat) if r is None else r
     w = np.einsum("...ij,...j->...i", r, omega_b)
     return se3.twist_from_motion(pos, p_dot, w)
 
 
-def spatial_acceleration_force(quat, pos, omega_b, p_dot, acc, mass: float, inertia: np.ndarray) -> np.ndarray:
+def spatial_acceleration_force(quat, pos, omega_b, p_dot, acc, mass: float, inertia: np.ndarray, r=None
+                               ) -> np.ndarray:
     """Eq. 20: the free joint's generalised force ``(f, tau)`` giving spatial acceleration ``acc = (alpha, a)``:
     ``p_ddot = a + alpha x p + omega x p_dot``, ``omega_dot = alpha``; Newton-Euler about the centre of mass (at
     the body origin): ``f = m p_ddot``, ``tau = I R^T alpha + w_b x I w_b`` (batched over leading dimensions)."""
-    r = se3.quat_to_mat(quat)
+    r = se3.quat_to_mat(quat) if r is None else r
     w = np.einsum("...ij,...j->...i", r, omega_b)
     acc = np.asarray(acc, dtype=float)
     alpha, a = acc[..., :3], acc[..., 3:]

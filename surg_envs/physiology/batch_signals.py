@@ -91,10 +91,18 @@ class BatchHeartSignals:
 
     def pose(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """True ``(quat, pos)`` of the area of interest, Eq. 7."""
+        return self.pose_and_phases(idx, t)[:2]
+
+    def pose_and_phases(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(quat, pos, true phi_d, true phi_h)`` (one look-up of the schedules for both)."""
         _, phi_d = self._cycle(self.breaths, idx, t)
         k, phi_h = self._cycle(self.beats, idx, t)
         amp = self.beat_amplitudes.a[idx, k]
-        return self.motion.pose(phi_d, phi_h, amp)
+        return (*self.motion.pose(phi_d, phi_h, amp), phi_d, phi_h)
+
+    def monitor_phase(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The cardiac phase the monitor reports (the observed phi_h)."""
+        return monitor_phases(self.peaks.a[idx], self.detections.a[idx], self.heart_period, t)
 
     def twist(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """True twist and its derivative by central differences (as :meth:`HeartSignals.twist`)."""

@@ -62,13 +62,21 @@ def collision_pairs(model: mujoco.MjModel) -> list[tuple[int, int]]:
     return pairs
 
 
-def near_contact(tip_centre, tip_radius: float, ell_centre, ell_rot, ell_size, margin: float) -> np.ndarray:
+def ellipsoid_norm(point, ell_centre, ell_rot, ell_size) -> np.ndarray:
+    """``|A^{-1} x|``: ``x`` the point in the ellipsoid's frame, ``A`` its semi-axes (1 on the surface)."""
+    x = np.einsum("...ji,...j->...i", ell_rot, point - ell_centre) / ell_size
+    return np.sqrt(np.einsum("...i,...i->...", x, x))
+
+
+def near_contact(scaled, tip_radius: float, ell_size, margin) -> np.ndarray:
     """Conservative contact test of a sphere and an ellipsoid (batched): False proves their distance exceeds
-    ``margin``. With ``x`` the sphere centre in the ellipsoid frame and ``A`` its semi-axes, any point within
-    ``d`` of the ellipsoid has ``|A^{-1} x| <= 1 + d / min(A)``."""
-    x = np.einsum("...ji,...j->...i", ell_rot, tip_centre - ell_centre)
-    s = np.linalg.norm(x / ell_size, axis=-1)
-    return s <= 1.0 + (tip_radius + np.asarray(margin) + NEAR_PAD_M) / float(np.min(ell_size))
+    ``margin``. Any point within ``d`` of the ellipsoid ``|A^{-1} x| <= 1`` has ``|A^{-1} x| <= 1 + d / min(A)``
+    (``scaled``: :func:`ellipsoid_norm` of the sphere's centre, ``d`` = radius + margin + a slack)."""
+    return scaled <= 1.0 + (tip_radius + np.asarray(margin) + NEAR_PAD_M) / float(np.min(ell_size))
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.einsum("ij,ij->i", x, x))
 
 
 class BeatingHeartVectorEnv(NativeVectorEnv):
@@ -118,6 +126,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self.n_clipped = np.zeros(n, dtype=np.int64)
         self.episodes = np.zeros(n, dtype=np.int64)
         self._fresh = np.ones(n, dtype=bool)  # no step since the reset
+        self.scaled = np.zeros(n)  # ellipsoid_norm of the tip against the heart the next step holds
         self._exact: dict[int, mujoco.MjData] = {}  # envs stepped alone while the tool is near the heart
         self._k_noise = 3 * (t.pose_noise_pos_m > 0) + 3 * (t.pose_noise_rot > 0)
         self._horizon_steps = t.max_episode_steps
@@ -143,19 +152,25 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
             return
         self._cull = {"tip_pos": m.geom_pos[a].copy(), "tip_quat": m.geom_quat[a].copy(),
                       "tip_radius": float(m.geom_size[a, 0]), "ell_pos": m.geom_pos[b].copy(),
-                      "ell_quat": m.geom_quat[b].copy(), "ell_size": m.geom_size[b].copy(),
+                      "ell_rot": se3.quat_to_mat(m.geom_quat[b]), "ell_size": m.geom_size[b].copy(),
                       "margin": float(m.geom_margin[a] + m.geom_margin[b])}
 
-    def _near(self, qpos: np.ndarray, heart_q: np.ndarray, heart_p: np.ndarray, pad=0.0) -> np.ndarray:
+    def _scaled_distance(self, qpos: np.ndarray, r_tool: np.ndarray, heart_p: np.ndarray, r_heart: np.ndarray
+                         ) -> np.ndarray:
+        """:func:`ellipsoid_norm` of the tip centre (inf without culling: every env is then near)."""
         c = self._cull
         if c is None:
-            return np.ones(len(qpos), dtype=bool)
-        r_tool = se3.quat_to_mat(qpos[:, self._qpos_quat])
+            return np.full(len(qpos), -np.inf)
         tip = qpos[:, self._qpos_pos] + r_tool @ c["tip_pos"]
-        r_heart = se3.quat_to_mat(heart_q)
         ell = heart_p + r_heart @ c["ell_pos"]
-        ell_rot = r_heart @ se3.quat_to_mat(c["ell_quat"])
-        return near_contact(tip, c["tip_radius"], ell, ell_rot, c["ell_size"], c["margin"] + pad)
+        return ellipsoid_norm(tip, ell, r_heart @ c["ell_rot"], c["ell_size"])
+
+    def _near(self, scaled: np.ndarray, pad=0.0) -> np.ndarray:
+        """The envs whose tip may be within ``pad`` of touching the myocardium (:func:`near_contact`)."""
+        c = self._cull
+        if c is None:
+            return np.ones(len(scaled), dtype=bool)
+        return near_contact(scaled, c["tip_radius"], c["ell_size"], c["margin"] + pad)
 
     def _travel(self, qvel: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """A bound on how far the tool tip can move in one control step (m): speed and the commanded
@@ -163,11 +178,11 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         c = self._cull
         arm = 0.0 if c is None else float(np.linalg.norm(c["tip_pos"]))
         dt = self.template.control_dt
-        w = np.linalg.norm(qvel[:, self._qvel_ang], axis=1)
-        v = np.linalg.norm(qvel[:, self._qvel_lin], axis=1) + w * arm
+        w = _norm(qvel[:, self._qvel_ang])
+        v = _norm(qvel[:, self._qvel_lin]) + w * arm
         frc = self.physics.ctrl[idx, self._frc]
-        acc = np.linalg.norm(frc[:, :3], axis=1) / self.template.physics.tool_mass + \
-            np.linalg.norm(frc[:, 3:] / self.template.physics.tool_inertia, axis=1) * arm + w * w * arm
+        acc = _norm(frc[:, :3]) / self.template.physics.tool_mass + \
+            _norm(frc[:, 3:] / self.template.physics.tool_inertia) * arm + w * w * arm
         return 2.0 * (v * dt + 0.5 * acc * dt * dt) + 1e-3
 
     def _exact_step(self, i: int) -> bool:
@@ -198,11 +213,12 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         ph.warmstart[i] = d.qacc_warmstart
         return abs(d.time - t_expected) <= 1e-9
 
-    def _contacts(self, idx: np.ndarray, qpos: np.ndarray, heart_q: np.ndarray, heart_p: np.ndarray) -> np.ndarray:
+    def _contacts(self, idx: np.ndarray, qpos: np.ndarray, heart_q: np.ndarray, heart_p: np.ndarray,
+                  scaled: np.ndarray) -> np.ndarray:
         """``ncon`` after the heart moved (the single env's ``update_contacts``), MuJoCo's collision for the envs
         the bound cannot clear."""
         ncon = np.zeros(len(idx), dtype=np.int64)
-        near = np.flatnonzero(self._near(qpos, heart_q, heart_p))
+        near = np.flatnonzero(self._near(scaled))
         d = self._scratch
         for j in near:
             m = self.physics.models[idx[j]]
@@ -224,6 +240,10 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self.physics.load(i, t.data)
         self.signals.load(i, t.signals)
         self.heart_q[i], self.heart_p[i] = t._heart_now
+        row = self.physics.state[i:i + 1]
+        self.scaled[i] = self._scaled_distance(row[:, 1:], se3.quat_to_mat(row[:, 1 + self._qpos_quat.start:
+                                                                                1 + self._qpos_quat.stop]),
+                                               self.heart_p[i:i + 1], se3.quat_to_mat(self.heart_q[i:i + 1]))[0]
         turned, reduced = hm.reference_stage(t.reference_schedule, 0.0)
         self.turned[i], self.reduced[i] = bool(turned), bool(reduced)
         self.steps[i] = 0
@@ -246,13 +266,16 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         st = ph.state[idx]
         qpos, qvel = st[:, 1:1 + ph.nq], st[:, ph._qvel]
         tool = self._tool(qpos, qvel)
+        r_tool = se3.quat_to_mat(tool[0])
         if t.action_mode == "acceleration":
             acc = clipped * t._acc_scale
         else:
-            acc = t.twist_gain * (clipped * t._vel_scale - tool_twist(*tool))
-        ph.ctrl[idx, self._frc] = spatial_acceleration_force(*tool, acc, t.physics.tool_mass, t.physics.tool_inertia)
+            acc = t.twist_gain * (clipped * t._vel_scale - tool_twist(*tool, r=r_tool))
+        ph.ctrl[idx, self._frc] = spatial_acceleration_force(*tool, acc, t.physics.tool_mass, t.physics.tool_inertia,
+                                                             r=r_tool)
         t_before = st[:, 0]
-        near = self._near(qpos, self.heart_q[idx], self.heart_p[idx], self._travel(qvel, idx))
+        # during the substeps the heart holds its pose: the tip's clearance now, less how far it can travel
+        near = self._near(self.scaled[idx], self._travel(qvel, idx))
         stable = np.ones(len(idx), dtype=bool)
         if not near.all():
             stable[~near] = ph.step(idx[~near])
@@ -268,19 +291,22 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         invalid |= np.where(invalid, True, np.abs(np.nan_to_num(qvel)).max(axis=1) > MAX_SPEED)
         self.steps[idx] += 1
         # the heart moves to the new time; contacts against it
-        q_h, p_h = self.signals.pose(idx, time)
-        ncon = self._contacts(idx, qpos, q_h, p_h)
+        q_h, p_h, phi_d, phi_h = self.signals.pose_and_phases(idx, time)
+        q_r, p_r = qpos[:, self._qpos_quat], qpos[:, self._qpos_pos]
+        r_tool, r_heart = se3.quat_to_mat(q_r), se3.quat_to_mat(q_h)
+        scaled = self._scaled_distance(qpos, r_tool, p_h, r_heart)
+        ncon = self._contacts(idx, qpos, q_h, p_h, scaled)
         turned, reduced = hm.reference_stage(t.reference_schedule, time)
         delta = self._deltas[reduced.astype(int)]
         changed = (delta != self._deltas[self.reduced[idx].astype(int)]) | (turned != self.turned[idx])
         e = self._e_mats[turned.astype(int)]
         e_quat = self._e_quats[turned.astype(int)]
         # observation
-        q_r, p_r = qpos[:, self._qpos_quat], qpos[:, self._qpos_pos]
         if t.sensing_latency_s > 0:
             q_m, p_m = self.signals.pose(idx, np.maximum(time - t.sensing_latency_s, -LEAD_IN_S))
+            r_m = None
         else:
-            q_m, p_m = q_h, p_h
+            q_m, p_m, r_m = q_h, p_h, r_heart
         k = self._k_noise
         if k:
             z = np.stack([self._rngs[i].standard_normal(k) for i in idx])
@@ -288,9 +314,11 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
                 p_m = p_m + t.pose_noise_pos_m * z[:, :3]
             if t.pose_noise_rot > 0:
                 q_m = se3.quat_mul(se3.quat_from_rotvec(t.pose_noise_rot * z[:, k - 3:]), q_m)
-        phi_d, phi_h, obs_d, obs_h = self.signals.phases(idx, time)
-        r_rel, p_rel = hm.relative_pose(q_m, p_m, q_r, p_r)
-        cols = [p_m, se3.quat_canonical(q_m), p_r, se3.quat_canonical(q_r), tool_twist(*self._tool(qpos, qvel)),
+                r_m = None
+        obs_d, obs_h = phi_d, self.signals.monitor_phase(idx, time)
+        r_rel, p_rel = hm.relative_pose(q_m, p_m, q_r, p_r, r_m, r_tool)
+        cols = [p_m, se3.quat_canonical(q_m), p_r, se3.quat_canonical(q_r),
+                tool_twist(*self._tool(qpos, qvel), r=r_tool),
                 delta[:, None], e_quat, np.sin(2 * math.pi * obs_d)[:, None], np.cos(2 * math.pi * obs_d)[:, None],
                 np.sin(2 * math.pi * obs_h)[:, None], np.cos(2 * math.pi * obs_h)[:, None],
                 self.signals.ecg_at(idx, time)[:, None], hm.position_error(r_rel, p_rel, delta),
@@ -301,7 +329,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         obs = np.concatenate(cols, axis=1).astype(np.float32)
         np.clip(obs, t.layout.low, t.layout.high, out=obs)
         # Eq. 12, terminations, reward
-        err = hm.pose_errors(q_h, p_h, q_r, p_r, delta, e, K_P, t._k_rot)
+        err = hm.pose_errors(q_h, p_h, q_r, p_r, delta, e, K_P, t._k_rot, r_heart, r_tool)
         collision = ncon > 0
         runaway = ~collision & (err["position_error_mm"] * 1e-3 > t.runaway_distance)
         term = collision | runaway
@@ -319,6 +347,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self._obs[good] = obs[ok]
         ph.ctrl[np.ix_(good, self._mocap_cols)] = np.concatenate([p_h, q_h], axis=1)[ok]
         self.heart_q[good], self.heart_p[good] = q_h[ok], p_h[ok]
+        self.scaled[good] = scaled[ok]
         self.turned[good], self.reduced[good] = turned[ok], reduced[ok]
         reward[good] = r[ok]
         terminated[good] = term[ok]
