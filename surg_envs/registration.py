@@ -123,6 +123,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_SUCTION_METRICS,
         policies=_SUCTION_POLICIES,
         reference_policy="sweep_and_suction",
+        vector_entry_point="surg_envs.vector.fallback:CleaningSuctionSyncVectorEnv",
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v1",
@@ -145,6 +146,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_CLAMPING_METRICS,
         policies=_CLAMPING_POLICIES,
         reference_policy="visual_servo_staged",
+        vector_entry_point="surg_envs.vector.fallback:VesselClampingSyncVectorEnv",
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v2",

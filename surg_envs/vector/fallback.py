@@ -2,8 +2,10 @@
 (Gymnasium's ``SyncVectorEnv``), so ``make_vec(..., vectorization_mode="vector_entry_point")`` works for every id
 with the same autoreset, ``info`` and seeding conventions as the native ones, without their speed.
 
-SurgEnvs/BeatingHeart-v0 uses this fallback: its heart signals (ECG, ventilator, motion model) are per-env Python
-objects whose batching is still to do (see the README's "Native vector envs" section).
+Used by: SurgEnvs/VesselClamping-v0 and SurgEnvs/CleaningSuction-v0 (their per-step sensing, laser-spot ray casts,
+the endoscope image and the height-field liquid model, is per-env Python and rendering that is not batched yet),
+and SurgEnvs/BeatingHeart-v* with recorded inputs (``heart_recording`` or ``ecg``; the synthetic inputs are native,
+``surg_envs/vector/heart.py``). See the README's "Native vector envs" section.
 """
 
 from __future__ import annotations
@@ -41,6 +43,18 @@ class SyncFallbackVectorEnv(SyncVectorEnv):
 
 
 class BeatingHeartSyncVectorEnv(SyncFallbackVectorEnv):
-    """SurgEnvs/BeatingHeart-v0's vector entry point (fallback, not native)."""
+    """SurgEnvs/BeatingHeart-v*'s vector env for recorded inputs (fallback, not native)."""
 
     env_entry_point = "surg_envs.envs.beating_heart:BeatingHeartEnv"
+
+
+class VesselClampingSyncVectorEnv(SyncFallbackVectorEnv):
+    """SurgEnvs/VesselClamping-v0's vector entry point (fallback, not native)."""
+
+    env_entry_point = "surg_envs.envs.vessel_clamping:VesselClampingEnv"
+
+
+class CleaningSuctionSyncVectorEnv(SyncFallbackVectorEnv):
+    """SurgEnvs/CleaningSuction-v0's vector entry point (fallback, not native)."""
+
+    env_entry_point = "surg_envs.envs.cleaning_suction:CleaningSuctionEnv"
