@@ -199,3 +199,43 @@ def test_sb3_adapter_trains_and_reports_terminal_observations():
     model.learn(128)
     assert model.num_timesteps >= 128
     venv.close()
+
+
+ALL_IDS = [e.id for e in ENVS]
+
+
+def test_every_registered_id_has_a_vector_entry_point():
+    from surg_envs.registration import env_ids
+
+    assert set(env_ids()) == set(ALL_IDS)
+    assert all(entry(i).vector_entry_point for i in ALL_IDS)
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_every_id_vectorizes_steps_autoresets_and_reproduces_its_seeds(env_id):
+    """``make_vec(..., "vector_entry_point")`` for every registered id (native or fallback): it steps, an ended
+    episode is followed by a reset step (next-step autoreset: reward 0, not done, the env's first observation),
+    and the same seed gives the same trajectory."""
+    n = 2
+    horizon = {"horizon_s": 0.1}
+
+    def run():
+        venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **horizon)
+        obs, _ = venv.reset(seed=21)
+        out, ends, resets = [obs], 0, 0
+        prev_done = np.zeros(n, dtype=bool)
+        for k in range(14):
+            obs, r, te, tr, info = venv.step(np.full(venv.action_space.shape, 0.05 * (k % 3 - 1)))
+            assert venv.observation_space.contains(obs)
+            resets += int(prev_done.sum())
+            assert not (te | tr)[prev_done].any() and np.all(r[prev_done] == 0.0)
+            prev_done = te | tr
+            ends += int(prev_done.sum())
+            out.append(obs)
+        venv.close()
+        return np.array(out), ends, resets
+
+    a, ends, resets = run()
+    b, _, _ = run()
+    assert ends >= n and resets >= n
+    np.testing.assert_array_equal(a, b)
