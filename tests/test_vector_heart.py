@@ -222,3 +222,23 @@ def test_recorded_inputs_use_the_documented_fallback():
     venv.close()
     with pytest.raises(ValueError, match="synthetic inputs only"):
         BeatingHeartVectorEnv(2, **kw)
+
+
+def test_sb3_adapter_on_the_heart():
+    pytest.importorskip("stable_baselines3")
+    from agents.vec_adapter import make_native_vec_env
+
+    venv = make_native_vec_env("SurgEnvs/BeatingHeart-v2", n_envs=2, seed=0, env_kwargs={"horizon_s": 0.1})
+    obs = venv.reset()
+    single = gym.make("SurgEnvs/BeatingHeart-v2", horizon_s=0.1)
+    np.testing.assert_array_equal(obs[1], single.reset(seed=1)[0])
+    ended = False
+    for _ in range(12):
+        venv.step_async(np.zeros((2, 6)))
+        obs, rew, dones, infos = venv.step_wait()
+        if dones.any():
+            i = int(np.flatnonzero(dones)[0])
+            assert infos[i]["TimeLimit.truncated"] and infos[i]["terminal_observation"].shape == (36,)
+            ended = True
+    assert ended
+    venv.close()

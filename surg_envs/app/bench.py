@@ -101,10 +101,12 @@ NATIVE_NS = (1, 8, 64, 256)
 
 
 def native_vector_rates(env_id: str, steps: int, ns=NATIVE_NS) -> dict | None:
-    """For each N: aggregate steps/s of the env's native vector env (random actions, autoresets included) and of
-    its raw batched physics (the same per-env models stepped by the same ``mujoco.rollout`` pool, threads and
-    substeps, constant controls), measured back to back in this run; ``overhead`` is their ratio (limit 1.0).
-    None for an id without a native vector env."""
+    """For each N: aggregate steps/s of the env's native vector env and of its raw batched physics (the same
+    per-env models and inputs stepped by the same ``mujoco.rollout`` pool, threads and substeps, no Python),
+    measured in alternating blocks in this run; ``overhead`` is their ratio (limit 1.0). Two workloads: random
+    actions (``steps_per_s``; autoresets included, for the heart every ~25 steps as the tool crashes or runs
+    away) and zero actions (``zero_action``: the episodes run to the horizon, the steady step cost).
+    None for an id without a vector entry point, ``{"native": False}`` for a fallback."""
     from surg_envs.registration import entry
 
     e = entry(env_id)
@@ -112,28 +114,38 @@ def native_vector_rates(env_id: str, steps: int, ns=NATIVE_NS) -> dict | None:
         return None
     out = {}
     for n in ns:
-        venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
-        if not getattr(venv, "native", False):
+        row = {}
+        for workload in ("random", "zero"):
+            venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+            if not getattr(venv, "native", False):
+                venv.close()
+                return {"native": False}
+            venv.reset(seed=0)
+            venv.action_space.seed(0)
+            acts = [venv.action_space.sample() * (workload == "random") for _ in range(8)]
+            ph = venv.physics
+            iters = max(10, steps // n)
+            blocks = 5
+            per = max(2, iters // blocks)
+            for i in range(3):
+                venv.step(acts[i])
+            t_env = t_raw = 0.0
+            for _ in range(blocks):
+                t0 = time.perf_counter()
+                for i in range(per):
+                    venv.step(acts[i % 8])
+                t1 = time.perf_counter()
+                for _ in range(per):
+                    ph.step()
+                t_env += t1 - t0
+                t_raw += time.perf_counter() - t1
+            env_rate, raw = blocks * per * n / t_env, blocks * per * n / t_raw
+            key = "" if workload == "random" else "zero_action_"
+            row.update({f"{key}steps_per_s": env_rate, f"{key}raw_batched_physics_steps_per_s": raw,
+                        f"{key}overhead": raw / env_rate})
+            row["threads"] = ph.nthread
             venv.close()
-            return {"native": False}
-        venv.reset(seed=0)
-        venv.action_space.seed(0)
-        acts = [venv.action_space.sample() for _ in range(8)]
-        iters = max(10, steps // n)
-        for i in range(3):
-            venv.step(acts[i])
-        t0 = time.perf_counter()
-        for i in range(iters):
-            venv.step(acts[i % 8])
-        env_rate = iters * n / (time.perf_counter() - t0)
-        ph = venv.physics
-        t0 = time.perf_counter()
-        for _ in range(iters):
-            ph.step()
-        raw = iters * n / (time.perf_counter() - t0)
-        out[str(n)] = {"steps_per_s": env_rate, "raw_batched_physics_steps_per_s": raw, "overhead": raw / env_rate,
-                       "threads": ph.nthread}
-        venv.close()
+        out[str(n)] = row
     return out
 
 
@@ -397,15 +409,19 @@ def markdown(results: dict) -> str:
             lines.append(f"| {env_id} | {kind} | " + " | ".join(f"{vals[k]:,.0f}" for k in ("1", "2", "4")) + " |")
     lines += ["", "Native vector envs (one mujoco.rollout call per control step; overhead = raw batched physics steps/s "
               f"/ env steps/s, target <= {t['overhead_factor']} at N = 64):", "",
-              "| env | N | threads | steps/s | raw batched physics steps/s | overhead |", "|---|---|---|---|---|---|"]
+              "| env | N | threads | steps/s (random actions) | raw batched physics steps/s | overhead | "
+              "steps/s (zero actions) | raw | overhead |", "|---|---|---|---|---|---|---|---|---|"]
     for env_id, r in results["envs"].items():
         nv = r.get("native_vector")
         if not nv or not nv.get("native", True):
-            lines.append(f"| {env_id} | - | - | {'fallback (SyncVectorEnv), not native' if nv else 'none'} | - | - |")
+            lines.append(f"| {env_id} | - | - | {'fallback (SyncVectorEnv), not native' if nv else 'none'} | - | - "
+                         "| - | - | - |")
             continue
         for n, row in nv.items():
             lines.append(f"| {env_id} | {n} | {row['threads']} | {row['steps_per_s']:,.0f} | "
-                         f"{row['raw_batched_physics_steps_per_s']:,.0f} | {row['overhead']:.2f} |")
+                         f"{row['raw_batched_physics_steps_per_s']:,.0f} | {row['overhead']:.2f} | "
+                         f"{row['zero_action_steps_per_s']:,.0f} | {row['zero_action_raw_batched_physics_steps_per_s']:,.0f} "
+                         f"| {row['zero_action_overhead']:.2f} |")
     lines += ["", "| env | rgb_array 84x84 frames/s | 640x480 frames/s |", "|---|---|---|"]
     for env_id, r in results["envs"].items():
         if "render_fps" in r:
