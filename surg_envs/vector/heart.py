@@ -109,6 +109,8 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self._mocap_quat = slice(mq, mq + 4)
         self._mocap_id = tp._mocap
         self._mocap_cols = np.r_[np.arange(mo, mo + 3), np.arange(mq, mq + 4)]
+        if m.nmocap != 1:  # the heart's pose and quaternion are then one contiguous block of the inputs
+            raise ValueError(f"the heart scene must have one mocap body, got {m.nmocap}")
         self.signals = BatchHeartSignals(t.motion, n, t.heart_period)
         # reference stages: E and Delta of (turned, reduced)
         e0, e1 = t.reference_values(False, False)[1], t.reference_values(True, False)[1]
@@ -309,7 +311,9 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
             q_m, p_m, r_m = q_h, p_h, r_heart
         k = self._k_noise
         if k:
-            z = np.stack([self._rngs[i].standard_normal(k) for i in idx])
+            z = np.empty((len(idx), k))
+            for j, i in enumerate(idx):
+                self._rngs[i].standard_normal(k, out=z[j])
             if t.pose_noise_pos_m > 0:
                 p_m = p_m + t.pose_noise_pos_m * z[:, :3]
             if t.pose_noise_rot > 0:
@@ -340,38 +344,33 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         # then a non-finite observation or reward
         bad = ~stable | (invalid & ~term) | ~np.isfinite(obs).all(axis=1) | ~np.isfinite(r)
         ok = ~bad
-        good = idx[ok]
         horizon = ok & ~term & (self.steps[idx] >= self._horizon_steps)
         reasons = np.where(collision, "collision", np.where(runaway, "runaway", np.where(horizon, "horizon", "")))
-        # commit the rows that stepped validly
-        self._obs[good] = obs[ok]
-        ph.ctrl[np.ix_(good, self._mocap_cols)] = np.concatenate([p_h, q_h], axis=1)[ok]
-        self.heart_q[good], self.heart_p[good] = q_h[ok], p_h[ok]
-        self.scaled[good] = scaled[ok]
-        self.turned[good], self.reduced[good] = turned[ok], reduced[ok]
-        reward[good] = r[ok]
-        terminated[good] = term[ok]
-        truncated[good] = horizon[ok]
-        info["position_error_mm"][good] = err["position_error_mm"][ok]
-        info["orientation_error_deg"][good] = err["orientation_error_deg"][ok]
-        info["J"][good] = (err["J_tran"] + err["J_rot"])[ok]
-        info["J_tran"][good] = err["J_tran"][ok]
-        info["J_rot"][good] = err["J_rot"][ok]
-        info["delta_m"][good] = delta[ok]
-        info["true_ventilator_phase"][good] = phi_d[ok]
-        info["true_cardiac_phase"][good] = phi_h[ok]
-        info["observed_ventilator_phase"][good] = obs_d[ok]
-        info["observed_cardiac_phase"][good] = obs_h[ok]
-        info["time_s"][good] = time[ok]
+        # commit the rows that stepped validly (all of them, the usual case, by plain slices)
+        if ok.all() and len(idx) == self.num_envs:
+            good, sel = slice(None), slice(None)
+        else:
+            good, sel = idx[ok], ok
+        self._obs[good] = obs[sel]
+        ph.ctrl[good, self._mocap_cols[0]:self._mocap_cols[-1] + 1] = np.concatenate([p_h, q_h], axis=1)[sel]
+        self.heart_q[good], self.heart_p[good] = q_h[sel], p_h[sel]
+        self.scaled[good] = scaled[sel]
+        self.turned[good], self.reduced[good] = turned[sel], reduced[sel]
+        reward[good] = r[sel]
+        terminated[good] = term[sel]
+        truncated[good] = horizon[sel]
+        rows = {"position_error_mm": err["position_error_mm"], "orientation_error_deg": err["orientation_error_deg"],
+                "J": err["J_tran"] + err["J_rot"], "J_tran": err["J_tran"], "J_rot": err["J_rot"], "delta_m": delta,
+                "true_ventilator_phase": phi_d, "true_cardiac_phase": phi_h, "observed_ventilator_phase": obs_d,
+                "observed_cardiac_phase": obs_h, "time_s": time, "true_heart_pos": p_h,
+                "reference_changed": changed, "termination_reason": reasons, "is_success": horizon}
+        for name, v in rows.items():
+            info[name][good] = v[sel]
         info["sim_unstable"][good] = False
-        info["true_heart_pos"][good] = p_h[ok]
-        info["reference_changed"][good] = changed[ok]
-        for name, v in terms.items():
-            info["reward_terms"][name][good] = np.broadcast_to(v, ok.shape)[ok]
-        info["termination_reason"][good] = reasons[ok]
         info["unstable_reason"][good] = ""
         info["n_clipped_actions"][good] = self.n_clipped[good]
-        info["is_success"][good] = horizon[ok]
+        for name, v in terms.items():
+            info["reward_terms"][name][good] = np.broadcast_to(v, ok.shape)[sel]
         if bad.any():
             self._unstable_rows(idx[bad], t_before[bad] + t.control_dt, reward, truncated, info)
 
