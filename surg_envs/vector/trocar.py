@@ -17,11 +17,8 @@ from __future__ import annotations
 
 from importlib import resources
 
-import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium.utils import seeding
-from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from surg_envs.envs import trocar_math as tm
@@ -30,8 +27,7 @@ from surg_envs.envs.trocar_arm import DEPTH_END, SINGULAR_FRACTION
 from surg_envs.envs.trocar_teleop import TrocarTeleopEnv
 from surg_envs.models.trocar import ARM_JOINTS
 from surg_envs.tasks.surgeon_commands import command_values
-from surg_envs.validation import check_action, check_choice, check_number
-from surg_envs.vector.batch_info import BatchInfo
+from surg_envs.vector.base import NativeVectorEnv, parse_vector_args
 from surg_envs.vector.batch_physics import BatchPhysics, add_readout_sensors, readout_name, sensor_slice
 
 #: model fields an episode's reset changes (wall stiffness and damping, trocar friction, robot base position)
@@ -58,7 +54,7 @@ class _TemplateTrocarTeleop(TrocarTeleopEnv):
         return spec.compile()
 
 
-class TrocarTeleopVectorEnv(VectorEnv):
+class TrocarTeleopVectorEnv(NativeVectorEnv):
     """``num_envs`` TrocarTeleop envs stepped together (``gymnasium.make_vec(id, num_envs=N,
     vectorization_mode="vector_entry_point")``).
 
@@ -74,24 +70,11 @@ class TrocarTeleopVectorEnv(VectorEnv):
     ``vectorization_mode="sync"``).
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
-    native = True
-
     def __init__(self, num_envs: int = 1, *, nthread: int | None = None, autoreset_mode="next_step",
                  render_mode: str | None = None, **kwargs):
-        self.num_envs = int(check_number("num_envs", num_envs, 1, 1e5))
-        if render_mode is not None:
-            raise ValueError(f"render_mode must be None for the native vector env (got {render_mode!r}); use "
-                             "vectorization_mode='sync' to render")
-        modes = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP}
-        mode = {v: k for k, v in modes.items()}.get(autoreset_mode, autoreset_mode)
-        self.autoreset_mode = modes[check_choice("autoreset_mode", mode, tuple(modes))]
-        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
-        if nthread is not None:
-            nthread = int(check_number("nthread", nthread, 0, 1024))
+        n, mode, nthread = parse_vector_args(num_envs, autoreset_mode, nthread, render_mode)
         self.template = t = _TemplateTrocarTeleop(**kwargs)
-        self.render_mode = None
-        self.spec = None
+        self._init_base(n, mode, t.layout.size)
         arm = t.arm
         self.single_observation_space = t.observation_space
         self.single_action_space = t.action_space
@@ -119,7 +102,6 @@ class TrocarTeleopVectorEnv(VectorEnv):
                                       arm.joint_velocity_noise_std)
         self._tip_world = arm.port_placement == "legacy"
         # per-env episode arrays
-        self._rngs: list[np.random.Generator | None] = [None] * n
         self.base_position = np.tile(arm.base_position, (n, 1))
         self.ft_bias = np.zeros((n, 6))
         self._freq, self._phase, self._weight = np.zeros((n, 4, 3)), np.zeros((n, 4, 3)), np.zeros((n, 4, 3))
@@ -135,22 +117,10 @@ class TrocarTeleopVectorEnv(VectorEnv):
         self.prev_action = np.zeros((n, 6))
         self.success = np.ones(n, dtype=bool)
         self.n_clipped = np.zeros(n, dtype=np.int64)
-        self._needs_reset = np.zeros(n, dtype=bool)
-        self._obs = np.zeros((n, t.layout.size), dtype=np.float32)
-        self._info: BatchInfo | None = None
         self._weights = t.rewards.weights
 
     # ------------------------------------------------------------- helpers
-    def policy_params(self) -> dict:
-        """The single env's ``policy_params()`` (the same for every env of the batch)."""
-        return self.template.policy_params()
-
-    def _rng(self, i: int) -> np.random.Generator:
-        if self._rngs[i] is None:
-            self._rngs[i], _ = seeding.np_random(None)
-        return self._rngs[i]
-
-    def _reset_one(self, i: int, options: dict) -> tuple[np.ndarray, dict]:
+    def _reset_one(self, i: int, options: dict) -> None:
         """Reset env ``i`` with the single env's code (template) and env ``i``'s generator; load the batch rows."""
         t = self.template
         t._np_random = self._rng(i)
@@ -174,10 +144,7 @@ class TrocarTeleopVectorEnv(VectorEnv):
         self.n_clipped[i] = 0
         self._measure(np.array([i]))
         self._obs[i] = obs
-        if self._info is None:
-            self._info = BatchInfo(self.num_envs, info)
-        self._info.set_row(i, info)
-        return obs, info
+        self._store_info(i, info)
 
     def _measure(self, idx: np.ndarray) -> None:
         """Read the last substep's sensors of envs ``idx``: the tared wrench, ``J_N``, the tip twist, the closure."""
@@ -234,63 +201,11 @@ class TrocarTeleopVectorEnv(VectorEnv):
         np.clip(obs, lay.low, lay.high, out=obs)
         return obs
 
-    # ---------------------------------------------------------------- API
-    def reset(self, *, seed=None, options: dict | None = None):
-        options = dict(options or {})
-        mask = options.pop("reset_mask", None)
-        n = self.num_envs
-        if seed is not None:
-            seeds = [seed + i for i in range(n)] if isinstance(seed, (int, np.integer)) else list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"seed must be an int or a list of {n} ints, got {seed!r}")
-            for i, s in enumerate(seeds):
-                if s is not None and (mask is None or mask[i]):
-                    self._rngs[i], _ = seeding.np_random(int(s))
-        rows = range(n) if mask is None else np.flatnonzero(np.asarray(mask, dtype=bool))
-        for i in rows:
-            self._reset_one(i, options)
-            self._needs_reset[i] = False
-        return self._obs.copy(), self._info.as_dict()
-
-    def step(self, actions):
-        if self._info is None:
-            raise gym.error.ResetNeeded("call reset() before step()")
-        n = self.num_envs
-        t = self.template
-        a = check_action(actions, self.action_space.shape)
-        clipped = np.clip(a, -1.0, 1.0)
-        self.n_clipped += (clipped != a).any(axis=1)
-        reward = np.zeros(n)
-        terminated = np.zeros(n, dtype=bool)
-        truncated = np.zeros(n, dtype=bool)
-        pending = np.flatnonzero(self._needs_reset)
-        for i in pending:
-            self._reset_one(int(i), {})
-        self._needs_reset[:] = False
-        act = np.flatnonzero(~np.isin(np.arange(n), pending)) if len(pending) else np.arange(n)
-        info = self._info.arrays
-        if len(act):
-            self._step_rows(act, clipped[act], reward, terminated, truncated, info)
-        obs_out = self._obs.copy()
-        out_info = self._info.as_dict()
-        ended = terminated | truncated
-        if ended.any():
-            if self.autoreset_mode == AutoresetMode.SAME_STEP:
-                final_obs = np.full(n, None, dtype=object)
-                for i in np.flatnonzero(ended):
-                    final_obs[i] = obs_out[i]
-                final_info = self._info.as_dict(ended)
-                for i in np.flatnonzero(ended):
-                    self._reset_one(int(i), {})
-                obs_out = self._obs.copy()
-                out_info = self._info.as_dict()
-                out_info.update(final_obs=final_obs, _final_obs=ended.copy(), final_info=final_info,
-                                _final_info=ended.copy())
-            else:
-                self._needs_reset = ended
-        return obs_out, reward, terminated, truncated, out_info
-
+    # ---------------------------------------------------------------- step
     def _step_rows(self, idx, a, reward, terminated, truncated, info) -> None:
+        clipped = np.clip(a, -1.0, 1.0)
+        self.n_clipped[idx] += (clipped != a).any(axis=1)
+        a = clipped
         t = self.template
         arm = t.arm
         ph = self.physics
