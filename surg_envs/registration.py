@@ -77,6 +77,8 @@ _CLAMPING_POLICIES = MappingProxyType({
 _CLAMPING_METRICS = ("episode_return", "clamp_success", "feature_error_px", "phi_error_deg", "alpha_error_px",
                      "time_to_converge_s", "max_lateral_force_N", "max_tissue_force_N", "cost")
 
+#: BeatingHeart's vector entry point: native for the synthetic inputs, the SyncVectorEnv fallback with recordings
+HEART_VECTOR = "surg_envs.vector.heart:make_beating_heart_vector_env"
 ENVS: tuple[EnvEntry, ...] = (
     EnvEntry(
         id=f"{NAMESPACE}/TrocarTeleop-v0",
@@ -112,7 +114,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
-        vector_entry_point="surg_envs.vector.fallback:BeatingHeartSyncVectorEnv",
+        vector_entry_point=HEART_VECTOR,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/CleaningSuction-v0",
@@ -123,6 +125,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_SUCTION_METRICS,
         policies=_SUCTION_POLICIES,
         reference_policy="sweep_and_suction",
+        vector_entry_point="surg_envs.vector.fallback:CleaningSuctionSyncVectorEnv",
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v1",
@@ -134,6 +137,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
+        vector_entry_point=HEART_VECTOR,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/VesselClamping-v0",
@@ -144,6 +148,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_CLAMPING_METRICS,
         policies=_CLAMPING_POLICIES,
         reference_policy="visual_servo_staged",
+        vector_entry_point="surg_envs.vector.fallback:VesselClampingSyncVectorEnv",
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v2",
@@ -155,6 +160,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
+        vector_entry_point=HEART_VECTOR,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v3",
