@@ -172,6 +172,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
+        vector_entry_point=HEART_VECTOR,
     ),
 )
 _BY_ID = {e.id: e for e in ENVS}
