@@ -60,6 +60,30 @@ def test_bad_kwargs():
         env.reset(seed=0, options={"coverage": 1})
 
 
+@pytest.mark.parametrize("size", [(64, 480), (48, 480), (640, 16), (16, 16), (4096, 16)])
+def test_narrow_and_small_images_draw_a_region(size):
+    """The drawn outline is narrowed to fit an image narrower than 4:3 and its minimum area shrinks with the image:
+    every reset succeeds down to width = 0.1 x height (found by the fuzzing: width=64 at 480 used to fail)."""
+    env = gym.make(ENV_ID, width=size[0], height=size[1])
+    try:
+        for seed in range(4):
+            env.reset(seed=seed)
+            assert env.unwrapped._region_mask.sum() >= 6
+    finally:
+        env.close()
+
+
+def test_image_sizes_are_checked_before_use():
+    with pytest.raises(ValueError, match=r"width must be in \[48, 4096\] px at height 480"):
+        gym.make(ENV_ID, width=32)
+    for name in ("obs_width", "obs_height"):  # refused in one line before the offscreen buffer is sized with it
+        with pytest.raises(ValueError, match=name) as e:
+            gym.make(ENV_ID, **{name: 2.0**31})
+        assert "\n" not in str(e.value)
+        with pytest.raises(ValueError, match=name):
+            gym.make(ENV_ID, **{name: 84.5})
+
+
 def test_irrigation_conserves_liquid_and_cleans_where_the_jet_points(make):
     env = make(ENV_ID, region=SQUARE, organ_pose=OrganPose(), shaft_tilt_deg=0.0)
     env.reset(seed=1)

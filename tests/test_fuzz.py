@@ -41,12 +41,7 @@ COSTLY = {"physics_dt": [0.002, 0.001, np.float32(0.002), np.float64(0.001), 0.0
 FILES = {"ecg", "ecg_fs", "heart_recording"}
 #: (env id, kwarg) pairs left out of the fuzzing because of a defect of that env found by it, each with a strict
 #: xfail test below that turns red once the env is fixed (then delete both)
-KNOWN_DEFECTS = {  # (env id, kwarg): (a value that shows it, what goes wrong)
-    ("SurgEnvs/CleaningSuction-v0", "width"): (64, "a narrow camera image (width=64 at height 480) makes every reset "
-                                                   "fail with RuntimeError 'could not draw a region outline'"),
-    ("SurgEnvs/CleaningSuction-v0", "obs_width"): (2.0**31, "used (offwidth) before it is validated: a multi-line "
-                                                            "MuJoCo TypeError instead of the range message"),
-    ("SurgEnvs/CleaningSuction-v0", "obs_height"): (2.0**31, "same as obs_width"),
+KNOWN_DEFECTS: dict = {  # (env id, kwarg): (a value that shows it, what goes wrong)
 }
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True,
                 database=None)  # no .hypothesis/ directory in the checkout

@@ -12,7 +12,7 @@ from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.envs.obs_layout import ObsBlock, ObsLayout, symmetric
 from surg_envs.envs.trocar_arm import ARM_KWARGS, RESET_OPTIONS, REWARD_WEIGHTS, TrocarArm
 from surg_envs.geometry import camera as pinhole
-from surg_envs.geometry.polygon import polygon_area, points_in_polygon, validate_polygon
+from surg_envs.geometry.polygon import DEFAULT_MIN_AREA, polygon_area, points_in_polygon, validate_polygon
 from surg_envs.models.suction import (
     CELL,
     ORGAN_GROUP,
@@ -25,11 +25,11 @@ from surg_envs.models.suction import (
     random_organ_pose,
 )
 from surg_envs.physiology.surface_liquid import LiquidLayer
-from surg_envs.sensors.camera import Camera
+from surg_envs.sensors.camera import Camera, upload_assets
 from surg_envs.sensors.laser_features import LaserFeatureTracker
 from surg_envs.sensors.laser_spot import LaserSpots
 from surg_envs.tasks.reward_terms import RewardTerms
-from surg_envs.validation import check_choice, check_number, check_positive
+from surg_envs.validation import check_choice, check_int, check_number, check_positive
 
 OBS_MODES = ("features", "pixels")
 MAX_VERTICES = 8
@@ -43,7 +43,9 @@ REGION_SHAPES = {
     "L": [(-1, -1), (1, -1), (1, -0.1), (0.05, -0.1), (0.05, 1), (-1, 1)],
     "hexagon": [(math.cos(a), 0.75 * math.sin(a)) for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)],
 }
-REGION_RADIUS_PX = (60.0, 110.0)  # at 640 x 480; scaled with the image height
+REGION_RADIUS_PX = (60.0, 110.0)  # at 640 x 480; scaled with the image height (and narrowed in a narrower image)
+#: smallest width / height: in a narrower image (fovy fixed) the organ strip seen is under ~2 liquid cells wide
+MIN_ASPECT = 0.1
 DEFAULT_REWARD_WEIGHTS = {"cleaning": 10.0, "residual_liquid": -0.05, "spill": -0.2, "tissue_force": -1.0,
                           "tissue_suction": -1.0, "finished": 10.0, "time": -0.01,
                           "lateral_force": REWARD_WEIGHTS["lateral_force"], "action_rate": REWARD_WEIGHTS["action_rate"]}
@@ -185,15 +187,18 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     ):
         arm_kwargs.setdefault("depth_range", (0.06, 0.10))
         super().__init__("cleaning_suction.xml", control_freq, physics_dt, render_mode, width, height, "endoscope")
+        if self.width < MIN_ASPECT * self.height:  # the organ's liquid grid must be seen across the image
+            raise ValueError(f"width must be in [{math.ceil(MIN_ASPECT * self.height)}, 4096] px at height "
+                             f"{self.height} (at least {MIN_ASPECT:g} x height), got {width!r}")
         # the scene with the cannula tip (MjSpec), replacing the plain scene the base class compiled
         self.model = build_model(physics_dt)
-        self.model.vis.global_.offwidth = max(self.width, int(obs_width), 640)
-        self.model.vis.global_.offheight = max(self.height, int(obs_height), 480)
+        self.obs_width = check_int("obs_width", obs_width, 16, 640)
+        self.obs_height = check_int("obs_height", obs_height, 16, 480)
+        self.model.vis.global_.offwidth = max(self.width, self.obs_width, 640)
+        self.model.vis.global_.offheight = max(self.height, self.obs_height, 480)
         self.data = mujoco.MjData(self.model)
         self.horizon_s = check_number("horizon_s", horizon_s, self.control_dt, 1e5)
         self.obs_mode = check_choice("obs_mode", obs_mode, OBS_MODES)
-        self.obs_width = int(check_number("obs_width", obs_width, 16, 640))
-        self.obs_height = int(check_number("obs_height", obs_height, 16, 480))
         if np.ndim(map_shape) != 1 or len(map_shape) != 2:
             raise ValueError(f"map_shape must be a (rows, cols) pair of ints in [1, 64], got {map_shape!r}")
         self.map_shape = (int(check_number("map_shape[0]", map_shape[0], 1, 64)),
@@ -240,6 +245,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
                 "image": spaces.Box(0, 255, (self.obs_height, self.obs_width, 3), dtype=np.uint8),
                 "state": self._state_layout.space()})
         self._hfield_version = 0
+        self._uploaded: dict[str, int] = {}  # renderer -> the organ version it shows
         self._pump = 0.0
         self._init_episode_state()
 
@@ -247,7 +253,9 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     def _check_region(self, region, name: str) -> np.ndarray:
         """A valid image polygon (see :func:`validate_polygon`) of at most :data:`MAX_VERTICES` vertices; the
         geometry against the organ is checked per episode (:meth:`_project_region`)."""
-        p = validate_polygon(region, self.width, self.height, name=name)
+        # the minimum area in px^2 shrinks with a smaller image (the same solid angle; MIN_REGION_CELLS still holds)
+        p = validate_polygon(region, self.width, self.height, name=name,
+                             min_area=DEFAULT_MIN_AREA * min(1.0, self.height / 480.0) ** 2)
         if len(p) > MAX_VERTICES:
             raise ValueError(f"{name} must have at most {MAX_VERTICES} vertices, got {len(p)}")
         return p
@@ -374,6 +382,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         cam_pos, cam_mat = self.scope.pose(self.data)
         names = sorted(REGION_SHAPES)
         scale = self.height / 480.0
+        squeeze = min(1.0, (self.width / self.height) / (640.0 / 480.0))
         for _ in range(50):
             shape = np.array(REGION_SHAPES[names[rng.integers(len(names))]], dtype=float)
             x, y = rng.uniform(-0.025, 0.025, size=2)
@@ -383,6 +392,8 @@ class CleaningSuctionEnv(MujocoTaskEnv):
             a = rng.uniform(0, 2 * math.pi)
             rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
             poly = uv[0] + rng.uniform(*REGION_RADIUS_PX) * scale * shape @ rot.T
+            if squeeze < 1.0:  # an image narrower than 4:3: the outline narrowed to fit it
+                poly[:, 0] = uv[0, 0] + (poly[:, 0] - uv[0, 0]) * squeeze
             try:
                 poly = self._check_region(poly, "region")
                 self._project_region(poly, "region")
@@ -563,19 +574,22 @@ class CleaningSuctionEnv(MujocoTaskEnv):
                 "obs_mode": self.obs_mode}
 
     # ------------------------------------------------------------ rendering
-    def _upload(self, renderer, texture: bool = True) -> None:
-        """Upload the organ height field (when this renderer has not seen the episode's organ yet) and, with
-        ``texture``, the liquid and contamination drawn into the organ texture, to ``renderer``'s GPU context."""
-        renderer._gl_context.make_current()
-        if getattr(renderer, "_surg_hfield_version", None) != self._hfield_version:
-            mujoco.mjr_uploadHField(self.model, renderer._mjr_context, self.physics.hfield_id)
-            renderer._surg_hfield_version = self._hfield_version
+    def _organ_assets(self, key: str, texture: bool) -> dict[str, tuple[int, ...]]:
+        """The organ height field (when the renderer ``key`` has not seen the episode's organ yet) and, with
+        ``texture``, the organ texture with the liquid and contamination drawn into it (written into the model here),
+        as the ids to upload."""
+        hfields = ()
+        if self._uploaded.get(key) != self._hfield_version:
+            hfields = (self.physics.hfield_id,)
+            self._uploaded[key] = self._hfield_version
+        textures = ()
         if texture:
             rgba = self.liquid.colour_map()
             a = rgba[..., 3:]
             rgb = TISSUE_RGB * (1.0 - a) + rgba[..., :3] * a
             self.physics.set_texture((np.clip(rgb, 0, 1) * 255).astype(np.uint8))
-            mujoco.mjr_uploadTexture(self.model, renderer._mjr_context, self.physics.texture_id)
+            textures = (self.physics.texture_id,)
+        return {"hfields": hfields, "textures": textures}
 
     def render(self):
         """``rgb_array``: the ``camera`` view (default the endoscope) with the liquid and contamination in the organ
@@ -583,12 +597,13 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         if self.render_mode is not None:
             if self._renderer is None:
                 super().render()  # builds the renderer
-            self._upload(self._renderer, texture=self.render_mode == "rgb_array")
+            upload_assets(self._renderer, self.model,
+                          **self._organ_assets("render", texture=self.render_mode == "rgb_array"))
         return super().render()
 
     def _endoscope_image(self) -> np.ndarray:
         """The ``pixels`` observation: the endoscope view at ``obs_width x obs_height``."""
-        self._upload(self.obs_camera._ensure_renderer())
+        self.obs_camera.upload(**self._organ_assets("obs", texture=True))
         return self.obs_camera.image(self.data)
 
     def close(self):

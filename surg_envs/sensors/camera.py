@@ -44,6 +44,17 @@ def headless_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.
     renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
     return renderer
 
+def upload_assets(renderer: mujoco.Renderer, model: mujoco.MjModel, *, textures: Sequence[int] = (),
+                  hfields: Sequence[int] = ()) -> None:
+    """Re-upload textures and height fields (ids) of ``model`` that changed on the CPU side (``model.tex_data``,
+    ``model.hfield_data``) to ``renderer``'s GPU context (``mjr_uploadTexture`` / ``mjr_uploadHField``)."""
+    renderer._gl_context.make_current()
+    for hid in hfields:
+        mujoco.mjr_uploadHField(model, renderer._mjr_context, int(hid))
+    for tid in textures:
+        mujoco.mjr_uploadTexture(model, renderer._mjr_context, int(tid))
+
+
 class Camera:
     """One named camera of ``model`` rendered at ``width x height``.
 
@@ -116,6 +127,11 @@ class Camera:
         if self._renderer is None:
             self._renderer = headless_renderer(self.model, self.width, self.height)
         return self._renderer
+
+    def upload(self, *, textures: Sequence[int] = (), hfields: Sequence[int] = ()) -> None:
+        """Send changed textures / height fields (ids) of the model to this camera's renderer (built if needed), so
+        the next :meth:`image` shows them (see :func:`upload_assets`)."""
+        upload_assets(self._ensure_renderer(), self.model, textures=textures, hfields=hfields)
 
     def image(self, data: mujoco.MjData, sitegroups: Sequence[int] | None = None) -> np.ndarray:
         """RGB image ``(height, width, 3)`` uint8 of the current state. ``sitegroups`` overrides the site groups
