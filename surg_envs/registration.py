@@ -123,6 +123,17 @@ ENVS: tuple[EnvEntry, ...] = (
         reference_policy="sweep_and_suction",
     ),
     EnvEntry(
+        id=f"{NAMESPACE}/CleaningSuction-v1",
+        entry_point="surg_envs.envs.cleaning_suction:CleaningSuctionEnv",
+        description="CleaningSuction with the liquid flowing like a saline film (lubrication-law flow constants, "
+                    "a 50 um film held by the tissue), so suction is not starved by slow inflow.",
+        kwargs=MappingProxyType({"liquid_model": "thin_film"}),
+        recorder="surg_envs.metrics.suction:SuctionRecorder",
+        key_metrics=_SUCTION_METRICS,
+        policies=_SUCTION_POLICIES,
+        reference_policy="sweep_and_suction",
+    ),
+    EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v1",
         entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
         description="BeatingHeart on real inputs: C2 replay of recordings, plane target frame from tracked points, "

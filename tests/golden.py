@@ -31,6 +31,7 @@ POLICIES = {
     "SurgEnvs/TrocarTeleop-v1": ("zero", "random", "hybrid_ls"),
     "SurgEnvs/BeatingHeart-v0": ("zero", "random", "duindam_sastry"),
     "SurgEnvs/CleaningSuction-v0": ("zero", "random", "sweep_and_suction"),
+    "SurgEnvs/CleaningSuction-v1": ("zero", "random", "sweep_and_suction"),
     "SurgEnvs/BeatingHeart-v1": ("zero", "random", "duindam_sastry"),
     "SurgEnvs/VesselClamping-v0": ("zero", "random", "visual_servo_staged"),
     "SurgEnvs/BeatingHeart-v2": ("zero", "random", "duindam_sastry"),

@@ -343,3 +343,35 @@ if given is not None:
 else:  # pragma: no cover
     def test_random_action_sequences_never_go_negative_or_nan_and_conserve():
         pytest.skip("hypothesis is not installed (pip install hypothesis)")
+
+
+def test_lubrication_law_and_thin_film_constants():
+    """D(h) = g h^3 / (3 nu): 3.27e-3 m^2/s for a 1 mm saline film; the thin-film constants put the ramp's top at
+    the saturation depth with that diffusivity."""
+    from surg_envs.physiology.surface_liquid import lubrication_diffusivity, thin_film_constants
+
+    assert lubrication_diffusivity(1e-3) == pytest.approx(9.81e-9 / 3e-6)
+    assert lubrication_diffusivity(2e-3) == pytest.approx(8 * lubrication_diffusivity(1e-3))
+    c = thin_film_constants(5.5e-4, 5e-5)
+    assert c["retention_depth"] + c["mobility_depth"] == pytest.approx(5.5e-4)
+    assert c["flow_diffusivity"] == pytest.approx(lubrication_diffusivity(5.5e-4))
+    with pytest.raises(ValueError, match="saturation_depth"):
+        thin_film_constants(1e-4, 2e-4)
+
+
+@pytest.mark.parametrize("slope", [0.05, 0.2])
+def test_film_at_the_saturation_depth_carries_the_nusselt_flux(slope):
+    """A uniform film of the saturation depth h_s on a uniform slope S: the uphill edge cell (a closed wall behind
+    it) loses the film flux per unit width q = g h_s^3 S / (3 nu) (Nusselt), the interior cells keep their depth."""
+    from surg_envs.physiology.surface_liquid import lubrication_diffusivity, thin_film_constants
+
+    hs = 5.5e-4
+    layer = LiquidLayer.flat((8, 16), slope=(slope, 0.0), boundary="closed", **thin_film_constants(hs, 5e-5))
+    layer.deposit(np.full(layer.shape, hs))
+    dt = 0.2 * layer.max_stable_dt
+    layer.step(dt)
+    h = layer.depth
+    q_expected = lubrication_diffusivity(hs) * slope
+    q_edge = (h[:, -1] - hs) * -layer.dx / dt  # the top edge (x max) drains downhill, nothing comes in
+    np.testing.assert_allclose(q_edge, q_expected, rtol=1e-9)
+    np.testing.assert_allclose(h[:, 1:-1], hs, rtol=1e-12)

@@ -7,6 +7,7 @@ small:
   SurgEnvs/TrocarTeleop-v1: {ppo: 400000, sac: 30000, td3: 30000}
   SurgEnvs/BeatingHeart-v0: {ppo: 300000, sac: 25000, td3: 25000}
   SurgEnvs/CleaningSuction-v0: {ppo: 200000, sac: 15000, td3: 15000}
+  SurgEnvs/CleaningSuction-v1: {ppo: 200000, sac: 15000, td3: 15000}
   SurgEnvs/BeatingHeart-v1: {ppo: 300000, sac: 25000, td3: 25000}
   SurgEnvs/BeatingHeart-v2: {ppo: 300000, sac: 25000, td3: 25000}
   SurgEnvs/VesselClamping-v0: {ppo: 300000, sac: 20000, td3: 20000}

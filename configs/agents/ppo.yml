@@ -36,7 +36,7 @@ SurgEnvs/BeatingHeart-v0: &beating_heart
 
 # CleaningSuction: 438-element features observation (maps included), 7 actions (6 tip twist + pump); episodes of
 # up to 7500 steps (150 s at 50 Hz)
-SurgEnvs/CleaningSuction-v0:
+SurgEnvs/CleaningSuction-v0: &cleaning_suction
   n_timesteps: !!float 3e6
   policy: 'MlpPolicy'
   normalize: true
@@ -75,3 +75,6 @@ SurgEnvs/VesselClamping-v0:
 # --env-kwargs: {"action_mode": "twist", "max_linear_velocity": 0.1, "max_angular_velocity": 1.0,
 #                "offset_curriculum_episodes": 15}
 SurgEnvs/BeatingHeart-v2: *beating_heart
+
+# v1 changes the liquid's flow constants, not the task or its spaces: the same hyperparameters
+SurgEnvs/CleaningSuction-v1: *cleaning_suction

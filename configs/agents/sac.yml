@@ -30,7 +30,7 @@ SurgEnvs/BeatingHeart-v0: &beating_heart
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[128, 128])"
 
-SurgEnvs/CleaningSuction-v0:
+SurgEnvs/CleaningSuction-v0: &cleaning_suction
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   normalize: true
@@ -64,3 +64,6 @@ SurgEnvs/VesselClamping-v0:
 
 # v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task"
 SurgEnvs/BeatingHeart-v2: *beating_heart
+
+# v1 changes the liquid's flow constants, not the task or its spaces: the same hyperparameters
+SurgEnvs/CleaningSuction-v1: *cleaning_suction

@@ -220,13 +220,15 @@ def estimator_costs(quick: bool = False) -> dict:
 
 
 SUCTION_ID = "SurgEnvs/CleaningSuction-v0"
+#: every CleaningSuction version: the liquid model's flow constants (hence its flow sub-steps) differ
+SUCTION_IDS = ("SurgEnvs/CleaningSuction-v0", "SurgEnvs/CleaningSuction-v1")
 
 
-def liquid_share(n: int, seed: int = 0) -> dict:
-    """CleaningSuction-v0: wall time of the liquid model (``LiquidLayer.step`` and the coverage update, i.e. the
+def liquid_share(n: int, seed: int = 0, env_id: str = SUCTION_ID) -> dict:
+    """CleaningSuction: wall time of the liquid model (``LiquidLayer.step`` and the coverage update, i.e. the
     env's ``_step_liquid``) against the whole ``env.step``, at the default grid, with the pump alternating between
     irrigation and suction every 2 s and small random arm motions. Target (issue 13): share <= 0.5."""
-    env = gym.make(SUCTION_ID)
+    env = gym.make(env_id)
     u = env.unwrapped
     spent = [0.0]
     original = u._step_liquid
@@ -248,8 +250,8 @@ def liquid_share(n: int, seed: int = 0) -> dict:
             env.reset()
     total = time.perf_counter() - t0
     env.close()
-    return {"grid": list(u.liquid.shape), "env_step_us": total / n * 1e6, "liquid_us": spent[0] / n * 1e6,
-            "liquid_share": spent[0] / total}
+    return {"grid": list(u.liquid.shape), "flow_substeps": u.liquid.substeps_for(u.control_dt),
+            "env_step_us": total / n * 1e6, "liquid_us": spent[0] / n * 1e6, "liquid_share": spent[0] / total}
 
 
 def liquid_grid_costs(steps: int, sizes=(24, 32, 48), dt: float = 0.02) -> list[dict]:
@@ -351,10 +353,15 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
         results["envs"][env_id] = r
     results["heart_estimator"] = estimator_costs(quick)
     log(f"heart estimator: {readable(results['heart_estimator'])}")
-    if envs is None or SUCTION_ID in envs:
-        results["liquid"] = {"share": _repeat_dict(lambda: liquid_share(300 if quick else 3000), repeats),
-                             "grids": liquid_grid_costs(100 if quick else 2000)}
-        log(f"liquid model: {readable(results['liquid']['share'])}")
+    suction_ids = [i for i in SUCTION_IDS if envs is None or i in envs]
+    if suction_ids:
+        shares = {i: _repeat_dict(lambda i=i: liquid_share(300 if quick else 3000, env_id=i), repeats)
+                  for i in suction_ids}
+        results["liquid"] = {"shares": shares, "grids": liquid_grid_costs(100 if quick else 2000)}
+        if SUCTION_ID in shares:
+            results["liquid"]["share"] = shares[SUCTION_ID]  # the key of earlier results: CleaningSuction-v0
+        for i, sh in shares.items():
+            log(f"liquid model ({i}): {readable(sh)}")
     return results
 
 
@@ -432,13 +439,17 @@ def markdown(results: dict) -> str:
                          f"{e['recursive_update_us']:.0f} | {e['solve_from_sums_ms']:.1f} |")
     liq = results.get("liquid")
     if liq:
-        sh = liq["share"]
-        lines += ["", f"CleaningSuction-v0 liquid model at the default {sh['grid'][0]} x {sh['grid'][1]} grid "
+        shares = liq.get("shares") or {SUCTION_ID: liq["share"]}
+        grid = next(iter(shares.values()))["grid"]
+        lines += ["", f"CleaningSuction liquid model at the default {grid[0]} x {grid[1]} grid "
                   "(target: at most half of the env step):", "",
-                  "| env step (us, median) | liquid model (us, median) | share (min / median / max) |", "|---|---|---|",
-                  f"| {sh['env_step_us']['median']:.0f} | {sh['liquid_us']['median']:.0f} | "
-                  f"{sh['liquid_share']['min']:.2f} / {sh['liquid_share']['median']:.2f} / "
-                  f"{sh['liquid_share']['max']:.2f} |", "",
+                  "| env id | flow sub-steps | env step (us, median) | liquid model (us, median) | "
+                  "share (min / median / max) |", "|---|---|---|---|---|"]
+        for i, sh in shares.items():
+            lines.append(f"| {i} | {sh.get('flow_substeps', '-')} | {sh['env_step_us']['median']:.0f} | "
+                         f"{sh['liquid_us']['median']:.0f} | {sh['liquid_share']['min']:.2f} / "
+                         f"{sh['liquid_share']['median']:.2f} / {sh['liquid_share']['max']:.2f} |")
+        lines += ["",
                   "| grid | carry contaminant | flow sub-steps | LiquidLayer.step (us) | liquid balance error | "
                   "contamination balance error |", "|---|---|---|---|---|---|"]
         for r in liq["grids"]:

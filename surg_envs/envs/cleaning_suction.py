@@ -24,7 +24,7 @@ from surg_envs.models.suction import (
     organ_heights,
     random_organ_pose,
 )
-from surg_envs.physiology.surface_liquid import LiquidLayer
+from surg_envs.physiology.surface_liquid import LiquidLayer, thin_film_constants
 from surg_envs.sensors.camera import Camera, upload_assets
 from surg_envs.sensors.laser_features import LaserFeatureTracker
 from surg_envs.sensors.laser_spot import LaserSpots
@@ -46,6 +46,13 @@ REGION_SHAPES = {
 REGION_RADIUS_PX = (60.0, 110.0)  # at 640 x 480; scaled with the image height (and narrowed in a narrower image)
 #: smallest width / height: in a narrower image (fovy fixed) the organ strip seen is under ~2 liquid cells wide
 MIN_ASPECT = 0.1
+#: the liquid's flow constants per ``liquid_model`` (``liquid_kwargs`` overrides them key by key). ``"v0"``: the
+#: LiquidLayer defaults (D0 = 1e-4 m^2/s saturating at 1.2 mm, a 0.2 mm film held by the tissue), which drain
+#: ~30x slower than saline. ``"thin_film"`` (v1): the lubrication law of a saline film, D(h_s) = g h_s^3 / (3 nu)
+#: at the saturation depth h_s = 0.55 mm (5.4e-4 m^2/s; h_s is where the explicit scheme's sub-steps, ~D0, keep
+#: the liquid model within half of the env step), and a 50 um film held by the tissue (what a film drains to in
+#: about a minute on a 5 deg slope, Jeffreys: h = sqrt(3 nu L / (g S t)) for L = 5 cm).
+LIQUID_MODELS = {"v0": {}, "thin_film": thin_film_constants(saturation_depth=5.5e-4, retention_depth=5e-5)}
 DEFAULT_REWARD_WEIGHTS = {"cleaning": 10.0, "residual_liquid": -0.05, "spill": -0.2, "tissue_force": -1.0,
                           "tissue_suction": -1.0, "finished": 10.0, "time": -0.01,
                           "lateral_force": REWARD_WEIGHTS["lateral_force"], "action_rate": REWARD_WEIGHTS["action_rate"]}
@@ -144,13 +151,17 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     ``obs_width``/``obs_height`` (84), ``width``/``height`` (feature image size, 640 x 480), ``region`` (polygon
     px or None), ``organ_pose`` (:class:`OrganPose` or None: drawn), ``map_shape`` ((12, 16)), ``max_flow``
     (2e-6 m^3/s), ``suction_rate`` (5e-6 m^3/s), ``suction_radius`` (5e-3 m), ``suction_reach`` (0.015 m),
-``liquid_kwargs`` (LiquidLayer physics; the grid is the organ's 48 x 48; ``boundary`` defaults to ``"closed"``), ``pixel_noise_std`` (0.5 px),
+``liquid_kwargs`` (LiquidLayer physics; the grid is the organ's 48 x 48; ``boundary`` defaults to ``"closed"``; over
+    the constants of) ``liquid_model`` (``"v0"`` or ``"thin_film"``, see :data:`LIQUID_MODELS`), ``pixel_noise_std`` (0.5 px),
     ``coverage_goal`` (0.9), ``residual_goal`` (0.1), ``tissue_force_limit`` (1 N), ``hard_tissue_force_limit``
     (5 N), ``contact_threshold`` (0.05 N), ``reward_weights``, ``render_mode``.
     ``reset(options=...)`` accepts ``region``, ``organ_pose``, ``depth``, ``stiffness``.
 
     ## Version history
     * v0: initial release.
+    * v1: ``liquid_model="thin_film"``: the liquid flows and drains like a saline film (lubrication law at the
+      0.55 mm saturation depth, D0 = 5.4e-4 m^2/s instead of 1e-4; the tissue holds a 50 um film instead of
+      0.2 mm; :data:`LIQUID_MODELS`), so suction is no longer starved by slow inflow.
     """
 
     #: the trocar arm's arguments, passed through ``**arm_kwargs`` (documented in ``envs/trocar_arm.py``)
@@ -176,6 +187,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         suction_radius: float = 5e-3,
         suction_reach: float = 0.015,
         liquid_kwargs: dict | None = None,
+        liquid_model: str = "v0",
         pixel_noise_std: float = 0.5,
         coverage_goal: float = 0.9,
         residual_goal: float = 0.1,
@@ -222,7 +234,11 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self.K = self.scope.K
         x0 = self.physics.centre - PATCH_HALF - 0.5 * CELL
         self._X, self._Y = self.physics.vertex_grid()
-        lk = {"boundary": "closed", **(liquid_kwargs or {})}
+        self.liquid_model = check_choice("liquid_model", liquid_model, tuple(LIQUID_MODELS))
+        if liquid_kwargs is not None and not isinstance(liquid_kwargs, dict):
+            raise ValueError(f"liquid_kwargs must be a dict of LiquidLayer arguments or None, got "
+                             f"{type(liquid_kwargs).__name__}")
+        lk = {"boundary": "closed", **LIQUID_MODELS[self.liquid_model], **(liquid_kwargs or {})}
         for fixed in ("heights", "cell_size", "origin"):
             if fixed in lk:
                 raise ValueError(f"liquid_kwargs may not set {fixed!r} (the organ fixes it)")

@@ -73,10 +73,35 @@ import numpy as np
 
 from surg_envs.validation import check_choice, check_number, check_positive
 
-__all__ = ["LiquidLayer", "Pool", "DEFAULT_SHAPE"]
+__all__ = ["LiquidLayer", "Pool", "DEFAULT_SHAPE", "GRAVITY", "SALINE_KINEMATIC_VISCOSITY", "lubrication_diffusivity",
+           "thin_film_constants"]
 
 DEFAULT_SHAPE = (48, 48)
 """Default grid (rows ``ny`` along ``y``, columns ``nx`` along ``x``)."""
+
+GRAVITY = 9.81  # m/s^2
+#: m^2/s: 0.9 % saline at 20 C (dynamic viscosity ~1.0 mPa s, density ~1005 kg/m^3); ~0.7e-6 at 37 C
+SALINE_KINEMATIC_VISCOSITY = 1.0e-6
+
+
+def lubrication_diffusivity(depth: float, nu: float = SALINE_KINEMATIC_VISCOSITY, g: float = GRAVITY) -> float:
+    """``g h^3 / (3 nu)`` (m^2/s): the flux law of a gravity-driven thin film in the lubrication approximation
+    (Newtonian liquid, no slip on the tissue, stress-free surface, surface tension neglected: Nusselt's film flux
+    ``g h^3 sin(theta) / (3 nu)`` on a slope), ``q = -(g h^3 / 3 nu) grad(z + h)`` per unit width, written as this module's
+    ``q_f = -D(h) grad H``. At ``h = 1 mm``: 3.3e-3 m^2/s for saline at 20 C."""
+    return g * depth ** 3 / (3.0 * nu)
+
+
+def thin_film_constants(saturation_depth: float, retention_depth: float,
+                        nu: float = SALINE_KINEMATIC_VISCOSITY) -> dict[str, float]:
+    """``LiquidLayer`` flow constants from the lubrication law: the linear mobility ramp from ``retention_depth`` to
+    ``saturation_depth`` (m) with ``D0 = g h_s^3 / (3 nu)``, i.e. the model's diffusivity equals the thin-film one
+    at the saturation depth (above it, lower; below it, the ramp lies above the cubic law down to ~h_s / 2)."""
+    if not 0.0 <= retention_depth < saturation_depth:
+        raise ValueError(f"saturation_depth must exceed retention_depth >= 0, got {saturation_depth!r} and "
+                         f"{retention_depth!r}")
+    return {"flow_diffusivity": lubrication_diffusivity(saturation_depth, nu),
+            "retention_depth": retention_depth, "mobility_depth": saturation_depth - retention_depth}
 
 _LIMIT_MARGIN = 1.0 - 1e-9  # a cell sends at most this fraction of its mobile depth per sub-step
 _MAX_SUBSTEPS = 10_000

@@ -1,5 +1,6 @@
 """``surg-envs reproduce cleaning-suction``: the cleaning-suction process of Krupa et al. (Introduction, Fig. 1),
-simulated on SurgEnvs/CleaningSuction-v0.
+simulated on the newest SurgEnvs/CleaningSuction id (v1: the liquid flows like a saline film; ``env_id`` picks
+another).
 
 The paper motivates the task and gives no numbers, so this is a characterisation, not a comparison with published
 values: the reference ``sweep_and_suction`` controller (raster sweep tracked by the identified-Jacobian visual servo
@@ -23,7 +24,8 @@ from surg_envs.metrics.suction import SuctionRecorder
 from surg_envs.models.suction import OrganPose
 from surg_envs.results import machine_info, package_versions, write_record
 
-ENV_ID = "SurgEnvs/CleaningSuction-v0"
+ENV_IDS = ("SurgEnvs/CleaningSuction-v0", "SurgEnvs/CleaningSuction-v1")  # ``surg-envs reproduce ... --env``
+ENV_ID = ENV_IDS[-1]
 POLICIES = ("sweep_and_suction", "sweep_no_force")
 OUTLINES = {
     "square": [(260, 200), (380, 200), (380, 300), (260, 300)],
@@ -33,19 +35,21 @@ OUTLINES = {
 POSES = {
     "level": OrganPose(),
     "tilted 5 deg, dome left": OrganPose(math.radians(5.0), math.radians(-3.0), (-0.015, 0.01), (0.02, -0.02)),
+    "tilted 6 deg, dome right": OrganPose(math.radians(-6.0), math.radians(4.0), (0.015, -0.01), (-0.025, 0.02)),
 }
 METRICS = ("coverage", "residual_liquid", "spill_outside_region", "time_to_finish_s", "max_lateral_force_N",
            "max_tissue_force_N", "cost")
-FRAME_TIMES = (0.0, 20.0, 40.0, 90.0, 160.0, 260.0)  # s: sweep, end of the sweep, suction
+FRAME_TIMES = (0.0, 20.0, 40.0, 60.0, 80.0, 100.0)  # s: sweep, end of the sweep, suction
 
 
-def _episode(policy: str, outline, pose, seed: int, horizon_s: float | None, frames: bool) -> tuple[dict, list]:
-    kw = {"region": outline, "organ_pose": pose, **registry.env_kwargs_for(policy, ENV_ID)}
+def _episode(policy: str, outline, pose, seed: int, horizon_s: float | None, frames: bool,
+             env_id: str = ENV_ID) -> tuple[dict, list]:
+    kw = {"region": outline, "organ_pose": pose, **registry.env_kwargs_for(policy, env_id)}
     if horizon_s is not None:
         kw["horizon_s"] = horizon_s
     if frames:
         kw.update(render_mode="rgb_array", width=640, height=480)
-    env = gym.make(ENV_ID, **kw)
+    env = gym.make(env_id, **kw)
     pol = registry.policy_for(env, policy)
     rec = SuctionRecorder(env, pol)
     obs, info = env.reset(seed=seed)
@@ -76,7 +80,7 @@ def _aggregate(values: list) -> dict:
 
 
 def run(episodes: int = 1, seed: int = 0, horizon_s: float | None = None, outlines: Mapping | None = None,
-        poses: Mapping | None = None, progress: bool = True) -> dict:
+        poses: Mapping | None = None, progress: bool = True, env_id: str = ENV_ID) -> dict:
     outlines, poses = outlines or OUTLINES, poses or POSES
     rows, frames = [], []
     for o_name, outline in outlines.items():
@@ -85,16 +89,17 @@ def run(episodes: int = 1, seed: int = 0, horizon_s: float | None = None, outlin
                 per = []
                 for ep in range(episodes):
                     want = not frames and policy == POLICIES[0] and ep == 0
-                    m, shots = _episode(policy, outline, pose, seed + ep, horizon_s, want)
+                    m, shots = _episode(policy, outline, pose, seed + ep, horizon_s, want, env_id)
                     frames = frames or shots
                     per.append(m)
                     if progress:
                         print(f"[cleaning-suction] {o_name} / {p_name} / {policy} episode {ep + 1}/{episodes}: "
-                              f"coverage {m['coverage']:.2f}, residual {m['residual_liquid']:.3f}",
+                              f"coverage {m['coverage']:.2f}, residual {m['residual_liquid']:.3f}, finished at "
+                              f"{m['time_to_finish_s'] if m['time_to_finish_s'] is not None else 'never'} s",
                               file=sys.stderr, flush=True)
                 rows.append({"outline": o_name, "pose": p_name, "policy": policy, "episodes": per,
                              "aggregate": {k: _aggregate([m[k] for m in per]) for k in METRICS}})
-    return {"rows": rows, "frames": frames, "episodes": episodes, "seed": seed, "horizon_s": horizon_s,
+    return {"env_id": env_id, "rows": rows, "frames": frames, "episodes": episodes, "seed": seed, "horizon_s": horizon_s,
             "outlines": {k: list(map(list, v)) for k, v in outlines.items()},
             "poses": {k: vars(v) for k, v in poses.items()}, "versions": package_versions(),
             "machine": machine_info()}
@@ -136,7 +141,7 @@ def plot(result: Mapping, path: str) -> None:
             ax.set_xticks([])
             ax.set_yticks([])
     axes[1, 0].set_ylabel("coverage map")
-    fig.suptitle("CleaningSuction-v0, sweep_and_suction (first condition)")
+    fig.suptitle(f"{result.get('env_id', ENV_ID).split('/')[-1]}, sweep_and_suction (first condition)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -148,6 +153,8 @@ def write(result: Mapping, out_dir: str) -> dict[str, str]:
     return write_record(out_dir, "cleaning_suction", record, markdown_table(result), lambda p: plot(result, p))
 
 
-def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:
-    """All outlines x organ poses x both policies, ``episodes`` seeds each (``robustness`` adds nothing here)."""
-    return run(episodes=episodes, seed=seed, progress=progress)
+def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True,
+            env_id: str | None = None) -> dict:
+    """All outlines x organ poses x both policies, ``episodes`` seeds each (``robustness`` adds nothing here), on
+    ``env_id`` (default the newest, :data:`ENV_ID`)."""
+    return run(episodes=episodes, seed=seed, progress=progress, env_id=env_id or ENV_ID)
