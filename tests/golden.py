@@ -39,6 +39,7 @@ POLICIES = {
 #: policy parameters a recorded id needs to replay its reference exactly (the parameters' defaults changed later)
 POLICY_KWARGS = {
     ("SurgEnvs/BeatingHeart-v0", "duindam_sastry"): {"robust": False},
+    ("SurgEnvs/CleaningSuction-v0", "sweep_and_suction"): {"aim": "centre"},
 }
 
 

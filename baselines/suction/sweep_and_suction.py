@@ -14,7 +14,9 @@ of the remaining liquid, pool by pool.
   irrigates throughout.
 * **Suction**: after ``settle_s`` (the liquid runs and pools), pools are read from the observation's image-space
   liquid map (4-connected blocks above ``pool_min_ul``) and visited in order of volume, each at its wettest block
-  (the low point its liquid drains to): servo the spot onto the block with the nozzle lifted clear of the tissue
+  (the low point its liquid drains to), the spot aimed at the volume-weighted centroid of that block and its 8
+  neighbours (``aim="local_centroid"``: towards the side of the block the liquid lies on; ``"centre"``: the block
+  centre, the v0 behaviour): servo the spot there with the nozzle lifted clear of the tissue
   (moving the spot by dead reckoning with the identified Jacobian while it is hidden, backing up along the shaft if
   the F/T sensor feels the tissue on the way), descend along the shaft until the F/T sensor feels the tissue (axial
   change above ``touch_N``; fast down to ``slow_zone`` above the last touch point, slowly below), retract for
@@ -47,6 +49,7 @@ from surg_envs.geometry.polygon import raster_waypoints
 from surg_envs.policy import Policy
 
 UV = (U_C, V_C)
+AIMS = ("local_centroid", "centre")
 SWEEP_DOFS = (OMEGA_X, OMEGA_Y)
 
 
@@ -88,7 +91,7 @@ class SweepAndSuctionPolicy(Policy):
     ``stall_fraction`` (0.08), ``lift_speed`` (20 mm/s, also the fast descent), ``lift_clearance`` (20 mm),
     ``max_clearance`` (50 mm), ``slow_zone`` (10 mm), ``ft_reference_s`` (0.2 s: the axial F/T reference is taken
     once the descent moves), ``approach_speed_px`` (120 px/s), ``approach_max_s`` (6 s), ``descend_max_s`` (20 s),
-    ``max_visits`` (60).
+    ``max_visits`` (60), ``aim`` (``"local_centroid"``; ``"centre"``: the v0 behaviour, kept for the v0 golden).
     """
 
     name = "sweep_and_suction"
@@ -101,7 +104,7 @@ class SweepAndSuctionPolicy(Policy):
         "tol_px": 6.0, "probe_speed": math.radians(1.5), "probe_s": 1.0, "settle_s": 2.0, "pool_min_ul": 40.0,
         "descend_speed": 0.006, "touch_N": 0.25, "retract_s": 0.4, "suck_max_s": 30.0, "stall_s": 1.0,
         "stall_fraction": 0.08, "lift_speed": 0.02, "lift_clearance": 0.02, "max_clearance": 0.05, "slow_zone": 0.01, "ft_reference_s": 0.2, "approach_speed_px": 120.0,
-        "approach_max_s": 6.0, "descend_max_s": 20.0, "max_visits": 60})
+        "approach_max_s": 6.0, "descend_max_s": 20.0, "max_visits": 60, "aim": "local_centroid"})
 
     def __init__(self, observation_space, action_space, env_params=None, **params):
         super().__init__(observation_space, action_space, env_params, **params)
@@ -110,6 +113,8 @@ class SweepAndSuctionPolicy(Policy):
                      "touch_N"):
             if not q[name] > 0:
                 raise ValueError(f"{name} must be > 0, got {q[name]!r}")
+        if q["aim"] not in AIMS:
+            raise ValueError(f"aim must be one of {AIMS}, got {q['aim']!r}")
         if not 0.0 <= q["d0"] <= p["shaft_length"]:
             raise ValueError(f"d0 must be in [0, {p['shaft_length']}] m, got {q['d0']}")
         lay = p["obs_layout"]
@@ -139,6 +144,7 @@ class SweepAndSuctionPolicy(Policy):
         self.timer = 0.0
         self.pool = None
         self.target = None
+        self.aim = None  # (row, col) in block units the spot is servoed to for the target block
         self.visits = 0
         self.unreachable = set()
         self.spot = np.zeros(2)  # (u_c, v_c) last measured or dead-reckoned
@@ -218,7 +224,7 @@ class SweepAndSuctionPolicy(Policy):
                 self._next_target(obs)
             return zero, 0.0
         if self.phase == "approach":  # spot onto the target block, the nozzle lifted clear of the tissue
-            target = self._block_to_px(*self.target)
+            target = self._block_to_px(*self.aim)
             if valid[[U_C, V_C]].all():
                 self.spot = s[list(UV)].copy()
             if math.hypot(*(target - self.spot)) < q["tol_px"] and valid[[U_C, V_C]].all():
@@ -294,7 +300,24 @@ class SweepAndSuctionPolicy(Policy):
                 self.phase = "done"
                 return
             self.target = tuple(map(int, max(blocks, key=lambda b: lm[b])))
+        self.aim = self._aim_at(self.target, lm)
         self.phase, self.timer = "approach", 0.0
+
+    def _aim_at(self, block, lm) -> tuple[float, float]:
+        """Where in block units to put the spot for ``block``: its centre (``aim="centre"``), or
+        (``aim="local_centroid"``) the volume-weighted centroid of the block and its 8 neighbours, which moves the
+        nozzle from the block centre towards the side of the block the liquid lies on (a pool along a block edge)."""
+        if self.params["aim"] == "centre":
+            return float(block[0]), float(block[1])
+        r0, c0 = block
+        rows = slice(max(r0 - 1, 0), min(r0 + 2, lm.shape[0]))
+        cols = slice(max(c0 - 1, 0), min(c0 + 2, lm.shape[1]))
+        w = np.maximum(lm[rows, cols], 0.0)
+        rr, cc = np.mgrid[rows, cols]
+        total = float(w.sum())
+        if total <= 0.0:
+            return float(r0), float(c0)
+        return float((w * rr).sum() / total), float((w * cc).sum() / total)
 
 
 class SweepNoForcePolicy(SweepAndSuctionPolicy):
