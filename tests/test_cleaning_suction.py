@@ -299,3 +299,25 @@ def test_reference_finishes_only_after_sucking_the_pools_up(make):
     assert pol.visits >= 1
     assert max(tissue) > 0.05  # the nozzle did touch the tissue (the touch-and-retract approach) ...
     assert max(tissue) < u.tissue_force_limit and not any(sucking) and sum(costs) == 0  # ... gently, never sucking it
+
+
+def test_v1_reference_finishes_on_a_tilted_organ():
+    """CleaningSuction-v1 (saline-film flow constants): the reference sweeps the small region on the tilted organ
+    and sucks the runoff pools back within 120 s (coverage and residual goals met, the pump off), never pressing
+    the tissue beyond the limit nor sucking it. (On v0, whose liquid drains ~30x slower than a saline film, the same
+    episode ended at the 120 s horizon with 57 % of the liquid still in the patient, with ``aim="centre"``.)"""
+    env = gym.make("SurgEnvs/CleaningSuction-v1", region=SMALL, organ_pose=TILTED, horizon_s=120.0)
+    try:
+        pol = policy_for(env, "sweep_and_suction")
+        obs, info = env.reset(seed=1)
+        pol.reset(seed=1)
+        term = trunc = False
+        costs = 0.0
+        while not (term or trunc):
+            obs, _, term, trunc, info = env.step(pol.act(obs))
+            costs += info["cost"]
+        assert info["termination_reason"] == "finished" and info["success"]
+        assert info["residual_liquid"] <= 0.1 and info["coverage"] >= 0.9
+        assert info["max_tissue_force_N"] < env.unwrapped.tissue_force_limit and costs == 0
+    finally:
+        env.close()
