@@ -1,1 +1,1 @@
-"""Reference controllers of CleaningSuction-v0."""
+"""Reference controllers of CleaningSuction-v0 and -v1."""

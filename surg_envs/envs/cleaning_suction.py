@@ -1,4 +1,4 @@
-"""SurgEnvs/CleaningSuction-v0: irrigate a region the surgeon outlines on the image, then suck the liquid up."""
+"""SurgEnvs/CleaningSuction-v0/v1: irrigate a region the surgeon outlines on the image, then suck the liquid up."""
 
 from __future__ import annotations
 
@@ -147,8 +147,10 @@ class CleaningSuctionEnv(MujocoTaskEnv):
 
     ## Arguments
     The arm's (``TrocarArm``, see TrocarTeleop-v0; here ``depth_range`` defaults to (0.06, 0.10) m, which keeps
-    the tip 5-11 cm above the organ), ``control_freq`` (50 Hz), ``physics_dt``, ``horizon_s`` (300: the simulated liquid drains towards the nozzle slowly, see the README), ``obs_mode``,
-    ``obs_width``/``obs_height`` (84), ``width``/``height`` (feature image size, 640 x 480), ``region`` (polygon
+    the tip 5-11 cm above the organ), ``control_freq`` (50 Hz), ``physics_dt``, ``horizon_s`` (300: on v0 the simulated liquid drains towards the nozzle slowly, see the README), ``obs_mode``,
+    ``obs_width``/``obs_height`` (84; in [16, 640] x [16, 480]), ``width``/``height`` (feature image size, 640 x 480;
+    each in [16, 4096], ``width >= 0.1 height``: a narrower image sees an organ strip under ~2 liquid cells wide; a
+    drawn outline is narrowed to fit an image narrower than 4:3), ``region`` (polygon
     px or None), ``organ_pose`` (:class:`OrganPose` or None: drawn), ``map_shape`` ((12, 16)), ``max_flow``
     (2e-6 m^3/s), ``suction_rate`` (5e-6 m^3/s), ``suction_radius`` (5e-3 m), ``suction_reach`` (0.015 m),
 ``liquid_kwargs`` (LiquidLayer physics; the grid is the organ's 48 x 48; ``boundary`` defaults to ``"closed"``; over
