@@ -55,6 +55,6 @@ class VesselClampingSyncVectorEnv(SyncFallbackVectorEnv):
 
 
 class CleaningSuctionSyncVectorEnv(SyncFallbackVectorEnv):
-    """SurgEnvs/CleaningSuction-v0's vector entry point (fallback, not native)."""
+    """SurgEnvs/CleaningSuction-v0 and -v1: vector entry point (fallback, not native)."""
 
     env_entry_point = "surg_envs.envs.cleaning_suction:CleaningSuctionEnv"
