@@ -72,6 +72,14 @@ _CLAMPING_POLICIES = MappingProxyType({
     "visual_servo_staged_pixels": MappingProxyType({"obs_mode": "pixels", "markers_off_image": True,
                                                     "image_size": (320, 240)}),
 })
+#: VesselClamping-v1: the constructor arguments whose v0 values (the class defaults) v1 replaces. The vessel collides
+#: with the organ and lies on it under its weight; jaw-vessel contacts are stiff (the jaws do not sink into it); the
+#: vessel is 4 mm thick; the target puts the lowest corner of the open jaws 0.3 mm above the organ (so the jaws'
+#: inner faces reach below the vessel's axis); "clamped" needs the vessel held between the jaws (opening 0.5-1.5
+#: diameters, squeeze >= 0.5 N on each jaw)
+_CLAMPING_V1 = MappingProxyType({"vessel_on_organ": True, "stiff_clamp_contacts": True, "vessel_radius": 0.002,
+                                 "clamp_clearance": 0.0003, "clearance_at": "jaw_corners",
+                                 "clamp_opening_range": (0.5, 1.5), "clamp_min_squeeze_N": 0.5})
 _CLAMPING_METRICS = ("episode_return", "clamp_success", "feature_error_px", "phi_error_deg", "alpha_error_px",
                      "time_to_converge_s", "max_lateral_force_N", "max_tissue_force_N", "cost")
 
@@ -138,6 +146,17 @@ ENVS: tuple[EnvEntry, ...] = (
         entry_point="surg_envs.envs.vessel_clamping:VesselClampingEnv",
         description="Servo laser-spot image features through a compliant trocar to a vessel's clamping point, "
                     "then close a clip applier on it; features or endoscope pixels (Krupa et al.).",
+        recorder="surg_envs.metrics.clamping:ClampingRecorder",
+        key_metrics=_CLAMPING_METRICS,
+        policies=_CLAMPING_POLICIES,
+        reference_policy="visual_servo_staged",
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/VesselClamping-v1",
+        entry_point="surg_envs.envs.vessel_clamping:VesselClampingEnv",
+        description="VesselClamping-v0 with the vessel lying on (colliding with) the organ, the jaws reaching below "
+                    "its axis and a clamp that must hold the vessel between the jaws (Krupa et al.).",
+        kwargs=_CLAMPING_V1,
         recorder="surg_envs.metrics.clamping:ClampingRecorder",
         key_metrics=_CLAMPING_METRICS,
         policies=_CLAMPING_POLICIES,

@@ -34,10 +34,12 @@ POLICIES = {
     "SurgEnvs/BeatingHeart-v1": ("zero", "random", "duindam_sastry"),
     "SurgEnvs/VesselClamping-v0": ("zero", "random", "visual_servo_staged"),
     "SurgEnvs/BeatingHeart-v2": ("zero", "random", "duindam_sastry"),
+    "SurgEnvs/VesselClamping-v1": ("zero", "random", "visual_servo_staged"),
 }
 #: policy parameters a recorded id needs to replay its reference exactly (the parameters' defaults changed later)
 POLICY_KWARGS = {
     ("SurgEnvs/BeatingHeart-v0", "duindam_sastry"): {"robust": False},
+    ("SurgEnvs/VesselClamping-v0", "visual_servo_staged"): {"hold_when_closed": False},
 }
 
 

@@ -38,7 +38,11 @@ class VisualServoPolicy(Policy):
     (1e-3 m/(s N)), ``d0`` (0.15 m), ``depth_estimator`` (``least_squares`` or ``constant``), ``close_delay_s``
     (0.5 s), ``feature_filter_s`` (0.1 s: time constant of a first-order low-pass on the measured features, phi
     filtered through its wrapped increments; 0 turns it off; with 0.2 px of pixel noise on spots ~20 px apart, phi
-    is noisy to about 1 deg, which would keep the switching conditions of Sec. 2.3 from ever holding)."""
+    is noisy to about 1 deg, which would keep the switching conditions of Sec. 2.3 from ever holding),
+    ``hold_when_closed`` (True: from the step the jaws are commanded closed the arm holds still, zero tip twist: the
+    servo and the Eq. 5 loop would otherwise read the clamped vessel's and the organ's pull on the jaws in the F/T
+    sensor as trocar force and drag the clamped tool, pressing the jaws into the organ; False: the servo keeps
+    holding ``s*`` through the F/T loop, the v0 behaviour)."""
 
     supported_envs = ()
     requires_env_params = frozenset({"control_dt", "obs_layout", "twist_scale", "shaft_length", "action_mode"})
@@ -48,7 +52,7 @@ class VisualServoPolicy(Policy):
         "gain": 0.3, "w_max": (0.005, math.radians(3.0), math.radians(3.0), math.radians(5.0)), "probe_s": 2.0,
         "phi_probe_s": 3.0, "dwell_s": 0.5, "tol_uv_px": 1.5, "tol_alpha_px": 1.0, "tol_phi_deg": 1.5,
         "k": DEFAULT_K, "d0": 0.15, "depth_estimator": "least_squares", "close_delay_s": 0.5,
-        "feature_filter_s": 0.1, "coast_s": 6.0})
+        "feature_filter_s": 0.1, "coast_s": 6.0, "hold_when_closed": True})
 
     def __init__(self, observation_space, action_space, env_params=None, **params):
         super().__init__(observation_space, action_space, env_params, **params)
@@ -101,7 +105,8 @@ class VisualServoPolicy(Policy):
                 self._closure = 1.0
         action = np.zeros(7, dtype=np.float32)
         twist = self.compliance.tip_twist(state[sl["ft_force"]][:2], state[sl["ft_torque"]][:2], w_star)
-        action[:6] = np.clip(twist * self._inv_scale, -1.0, 1.0)
+        if not (self.params["hold_when_closed"] and self._closure >= 1.0):
+            action[:6] = np.clip(twist * self._inv_scale, -1.0, 1.0)
         action[6] = self._closure
         stages = [name for name, _, *_ in self.servo._stages]
         self._estimates = {**self.compliance.estimator.estimates(), "stage": float(stages.index(self.servo.stage))

@@ -1,4 +1,4 @@
-"""SurgEnvs/VesselClamping-v0: laser-spot visual servoing through a trocar to clamp a vessel (Krupa et al., Sec. 2)."""
+"""SurgEnvs/VesselClamping-v0/v1: laser-spot visual servoing through a trocar to clamp a vessel (Krupa et al., Sec. 2)."""
 
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ from surg_envs.validation import check_bool, check_choice, check_int, check_numb
 DEG = math.pi / 180.0
 OBS_MODES = ("features", "pixels")
 TARGETS = ("clamp", "paper")
+CLEARANCE_AT = ("tip", "jaw_corners")
 DEFAULT_REWARD_WEIGHTS = {"features": -0.2, "visibility": -0.5, "lateral_force": REWARD_WEIGHTS["lateral_force"],
                           "tissue_force": -1.0, "clamp": 2.0, "action_rate": REWARD_WEIGHTS["action_rate"]}
 #: feature error that costs 1 in the ``features`` reward term: (u_c px, v_c px, alpha px, phi rad)
@@ -115,7 +116,9 @@ class VesselClampingEnv(MujocoTaskEnv):
 
     ## Success and episode end
     ``clamped``: all features within tolerance (``tol_uv_px``, ``tol_alpha_px``, ``tol_phi_deg``), the jaws commanded
-    closed, both jaws in contact with the vessel and the opening below twice the vessel diameter. ``success``:
+    closed, both jaws in contact with the vessel, the opening within ``clamp_opening_range`` vessel diameters (v0:
+    at most 2, so jaws closed over the vessel count; v1: 0.5 to 1.5, the vessel held between the jaws) and the
+    squeeze of each jaw on the vessel at least ``clamp_min_squeeze_N`` (v0: 0; v1: 0.5 N). ``success``:
     clamped now and no step so far above ``force_limit`` (lateral) or ``tissue_force_limit``. Truncation at
     ``horizon_s`` (``"horizon"``; ``info["is_success"]`` is then ``success``) or on an unstable simulation;
     termination by the arm's limits (``lateral_force_limit``, ``joint_limit``, ``depth_limit``, ``singularity``) or
@@ -133,15 +136,26 @@ class VesselClampingEnv(MujocoTaskEnv):
     above the organ), ``control_freq`` (100 Hz), ``physics_dt`` (0.002 s),
     ``horizon_s`` (150 s), ``obs_mode``, ``image_size`` ((640, 480) px), ``markers_off_image`` (False),
     ``target``, ``target_click_noise_px`` (1.0), ``clamp_fraction_range`` ((0.35, 0.65)), ``clamp_clearance``
-    (0.002 m), ``pixel_noise_std`` (0.2 px), ``spot_dropout_prob`` (0), ``camera_fovy`` (60 deg),
+    (0.002 m; v1 0.0003 m), ``clearance_at`` (``"tip"``: the clearance is the jaw tips' centre's; v1
+    ``"jaw_corners"``: the lowest far corner of the open jaws'), ``pixel_noise_std`` (0.2 px), ``spot_dropout_prob`` (0), ``camera_fovy`` (60 deg),
     ``camera_fovy_error_deg`` (0), ``camera_pos_range``, ``vessel_center`` ((0, 0.01) m), ``vessel_angle_deg``
-    (-40), ``vessel_radius`` (0.0015 m), ``tol_uv_px`` (3), ``tol_alpha_px`` (2), ``tol_phi_deg`` (3),
+    (-40), ``vessel_radius`` (0.0015 m; v1 0.002 m), ``vessel_on_organ`` (False; v1 True: the vessel collides with the
+    organ and lies on it under its weight), ``stiff_clamp_contacts`` (False; v1 True: the jaw and vessel contacts of
+    ``models/clamping.py: CLAMP_SOLREF`` instead of MuJoCo's default, which let the jaws sink 1.3 mm into each side
+    of the light vessel), ``clamp_opening_range`` ((0, 2) diameters; v1 (0.5, 1.5)), ``clamp_min_squeeze_N`` (0;
+    v1 0.5 N), ``tol_uv_px`` (3), ``tol_alpha_px`` (2), ``tol_phi_deg`` (3),
     ``tissue_force_limit`` (2 N), ``tissue_force_hard_limit`` (10 N), ``reward_weights``, ``privileged``,
     ``render_mode``, ``width``/``height`` of ``render()`` (640x480), ``camera`` (``overview``, ``laparoscope`` or
     ``endoscope``).
 
     ## Version history
     * v0: initial release.
+    * v1: the vessel lies on the organ (organ-vessel contacts, no gravity compensation) and is 4 mm thick, jaw-vessel
+      contacts are stiff, the target puts the lowest corner of the open jaws 0.3 mm above the organ (the jaws'
+      inner faces below the vessel's axis), and ``clamped`` needs the vessel held between the jaws (opening 0.5-1.5
+      diameters, >= 0.5 N squeeze per jaw). On v0 the target put the jaw tips 0.5 mm above the axis of the 3 mm
+      vessel: closing, the jaws pushed it down through the organ and met above it (opening 0 mm, ~0.01 N of
+      grazing contact), which v0's rule counted as clamped while the grazes lasted (issue 12).
     """
 
     #: the trocar arm's arguments, passed through ``**arm_kwargs`` (documented in ``envs/trocar_arm.py``)
@@ -161,6 +175,7 @@ class VesselClampingEnv(MujocoTaskEnv):
         target_click_noise_px: float = 1.0,
         clamp_fraction_range: tuple[float, float] = (0.35, 0.65),
         clamp_clearance: float = 0.002,
+        clearance_at: str = "tip",
         pixel_noise_std: float = 0.2,
         spot_dropout_prob: float = 0.0,
         camera_fovy: float = 60.0,
@@ -174,6 +189,10 @@ class VesselClampingEnv(MujocoTaskEnv):
         tol_phi_deg: float = 3.0,
         tissue_force_limit: float = 2.0,
         tissue_force_hard_limit: float = 10.0,
+        vessel_on_organ: bool = False,
+        stiff_clamp_contacts: bool = False,
+        clamp_opening_range: tuple[float, float] = (0.0, 2.0),
+        clamp_min_squeeze_N: float = 0.0,
         reward_weights: dict[str, float] | None = None,
         privileged: bool = False,
         width: int = 640,
@@ -204,7 +223,9 @@ class VesselClampingEnv(MujocoTaskEnv):
         super().__init__(scene.XML, control_freq, physics_dt, render_mode, width, height,
                          None if camera is None else camera)
         # the compiled scene: the XML edited with MjSpec (clip applier, markers, organ, vessel)
-        self.model = scene.build_model(organ, self.vessel_shape)
+        self.vessel_on_organ = check_bool("vessel_on_organ", vessel_on_organ)
+        self.stiff_clamp_contacts = check_bool("stiff_clamp_contacts", stiff_clamp_contacts)
+        self.model = scene.build_model(organ, self.vessel_shape, self.vessel_on_organ, self.stiff_clamp_contacts)
         self.model.opt.timestep = physics_dt
         self.model.vis.global_.offwidth = max(self.width, self.image_width, int(self.model.vis.global_.offwidth))
         self.model.vis.global_.offheight = max(self.height, self.image_height,
@@ -224,6 +245,7 @@ class VesselClampingEnv(MujocoTaskEnv):
         self.target_click_noise = check_number("target_click_noise_px", target_click_noise_px, 0.0, 50.0)
         self.clamp_fraction_range = check_range_pair("clamp_fraction_range", clamp_fraction_range, 0.1, 0.9)
         self.clamp_clearance = check_number("clamp_clearance", clamp_clearance, 0.0, 0.01)
+        self.clearance_at = check_choice("clearance_at", clearance_at, CLEARANCE_AT)
         self.spot_dropout_prob = check_number("spot_dropout_prob", spot_dropout_prob, 0.0, 1.0)
         self.tolerances = np.array([check_number("tol_uv_px", tol_uv_px, 0.1, 100.0)] * 2
                                    + [check_number("tol_alpha_px", tol_alpha_px, 0.1, 100.0),
@@ -232,6 +254,9 @@ class VesselClampingEnv(MujocoTaskEnv):
         self.tissue_force_hard_limit = check_number("tissue_force_hard_limit", tissue_force_hard_limit,
                                                     self.tissue_force_limit, 1e4)
         self.markers_off_image = check_bool("markers_off_image", markers_off_image)
+        lo, hi = check_range_pair("clamp_opening_range", clamp_opening_range, 0.0, 2.0)
+        self.clamp_opening_m = (2.0 * self.vessel_shape.radius * lo, 2.0 * self.vessel_shape.radius * hi)
+        self.clamp_min_squeeze = check_number("clamp_min_squeeze_N", clamp_min_squeeze_N, 0.0, scene.JAW_FORCE_MAX)
         self.tracker = LaserFeatureTracker(check_number("pixel_noise_std", pixel_noise_std, 0.0, 50.0),
                                            self.image_width, self.image_height)
         self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
@@ -356,12 +381,28 @@ class VesselClampingEnv(MujocoTaskEnv):
         incision = self.data.site_xpos[self._incision_sid]
         z = jaw_tips - incision
         z /= np.linalg.norm(z)
+        if self.clearance_at == "jaw_corners":  # v1: the lowest corner of the open jaws, not the tip's centre
+            jaw_tips = jaw_tips + self._corner_shift(point, jaw_tips, z, tangent) * z
         y = np.cross(z, tangent)
         y /= np.linalg.norm(y)
         x = np.cross(y, z)
         if not x_positive:
             x, y = -x, -y
         return point, jaw_tips - scene.JAW_LENGTH * z, np.stack([x, y, z], axis=1)
+
+    def _corner_shift(self, point, jaw_tips, z, tangent) -> float:
+        """Distance along ``z`` that puts the lowest far corner of the open jaws ``clamp_clearance`` above the organ
+        (moving along the shaft keeps its direction through the incision)."""
+        organ = scene.OrganShape()
+        y = np.cross(z, tangent)
+        y /= np.linalg.norm(y)
+        rot = np.stack([np.cross(y, z), y, z], axis=1)
+        shift = 0.0
+        for _ in range(4):
+            c = scene.open_jaw_tip_corners(jaw_tips + (shift - scene.JAW_LENGTH) * z, rot)
+            gap = float(np.min(c[:, 2] - organ.height_at(c[:, 0], c[:, 1])))
+            shift += (self.clamp_clearance - gap) / z[2]  # z points down (z[2] < 0): a positive shift lowers
+        return shift
 
     def features_at(self, tip_pos: np.ndarray, rot: np.ndarray) -> tuple[np.ndarray, bool]:
         """Noise-free ``s`` the endoscope would measure with the tool at ``(tip_pos, rot)`` (beams cast against the
@@ -427,8 +468,9 @@ class VesselClampingEnv(MujocoTaskEnv):
         err = np.abs(feature_error(self._target, self._s_true))
         self._converged = bool(np.all(err <= self.tolerances) and spot.hit.all())
         opening = self.clamp.jaw_opening()
+        lo, hi = self.clamp_opening_m
         self._clamped = bool(self._converged and self._closure >= 0.99 and c["jaw_on_vessel"].all()
-                             and opening <= 4.0 * self.vessel_shape.radius)
+                             and lo <= opening <= hi and c["squeeze_N"].min() >= self.clamp_min_squeeze)
         over = self.arm.lateral > self.arm.force_limit or c["tissue_force_N"] > self.tissue_force_limit
         self._cost = 1.0 if over else 0.0
         self._violated = self._violated or over

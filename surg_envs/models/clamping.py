@@ -12,13 +12,14 @@
   lays a **vessel** on it (:class:`VesselShape`): capsules chained by two hinge joints each (bending about the
   horizontal normal and about the vertical, with stiffness and damping), the first segment fixed to the world, the
   far end held by a ``connect`` equality (a vessel tethered at both ends). The vessel is built on the surface and
-  holds its shape by its joint stiffness, gravity compensated (``gravcomp``); it does **not** collide with the organ
-  (a vessel-organ contact per capsule made a control step three times slower): jaws pushing it down bend it against
-  its springs, not against the organ.
+  holds its shape by its joint stiffness. By default (v0) it is gravity compensated (``gravcomp``) and does **not**
+  collide with the organ: jaws pushing it down bend it through the organ against its springs. With
+  ``vessel_on_organ=True`` (v1) it collides with the organ and lies on it under its weight (measured: a control
+  step about 1.3 times v0's, ~10 organ-vessel contacts).
 
 Contacts (the trocar scene disables them) are on for three geom classes only, by contype/conaffinity bits: organ
-(1), vessel (2), jaws (4); organ-jaws and vessel-jaws collide, nothing else (arm links, trocar chain, abdominal wall,
-the other organs and organ-vessel have no contacts).
+(1), vessel (2), jaws (4); organ-jaws and vessel-jaws collide, and organ-vessel with ``vessel_on_organ=True``;
+nothing else (arm links, trocar chain, abdominal wall, the other organs have no contacts).
 
 :class:`ClampingPhysics` reads the task state: jaw opening, which jaw touches the vessel, the net contact force of
 the instrument on the tissue and the squeeze force, from MuJoCo's contacts (``mj_contactForce``).
@@ -47,6 +48,11 @@ JAW_WIDTH = 0.005  # m (along x_c)
 JAW_KP = 1500.0  # N/m
 JAW_DAMPING = 18.0  # N s/m (about critical with the joint armature)
 JAW_FORCE_MAX = 3.0  # N per jaw
+#: ``stiff_contacts=True`` (v1): solref/solimp of the jaws and the vessel. MuJoCo's default (0.02 s, d <= 0.95) is
+#: soft in proportion to the contact's effective mass: on the light vessel the jaws' 2 N sank 1.3 mm into each side of
+#: the 3 mm capsule (opening 0.4 mm). At 5 ms and d = 0.99 the sink is a few micrometres at full squeeze.
+CLAMP_SOLREF = (0.005, 1.0)
+CLAMP_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
 SPOT_MARKERS = ("laser_spot_1", "laser_spot_2")
 SPOT_RADIUS = 0.0018  # m, the markers' size in vessel_clamping.xml
 EMITTERS = ("laser_1", "laser_2")
@@ -139,12 +145,28 @@ class VesselShape:
         return pts[::4]
 
 
+def open_jaw_tip_corners(tip_pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """World positions ``(8, 3)`` of the far (``z_c = JAW_LENGTH``) corners of both open jaws for the tool tip
+    ``O_c`` at ``tip_pos`` with ``F_c`` rotation ``rot``: the points of the clip applier nearest the tissue."""
+    x = 0.5 * JAW_WIDTH
+    corners = np.array([[sx * x, sy * y, JAW_LENGTH] for sx in (-1.0, 1.0) for sy in (-1.0, 1.0)
+                        for y in (JAW_OPEN, JAW_OPEN + JAW_THICKNESS)])
+    return np.asarray(tip_pos) + corners @ np.asarray(rot).T
+
+
 def _asset_path(name: str):
     return resources.files("surg_envs.models") / "assets" / name
 
 
-def build_spec(organ: OrganShape = OrganShape(), vessel: VesselShape = VesselShape()) -> mujoco.MjSpec:
-    """The scene's ``MjSpec``: the XML plus the clip applier, markers, organ and vessel (see the module doc)."""
+def build_spec(organ: OrganShape = OrganShape(), vessel: VesselShape = VesselShape(),
+               vessel_on_organ: bool = False, stiff_contacts: bool = False) -> mujoco.MjSpec:
+    """The scene's ``MjSpec``: the XML plus the clip applier, markers, organ and vessel (see the module doc).
+
+    ``vessel_on_organ=True`` (``VesselClamping-v1``) makes the vessel collide with the organ (contact bits
+    organ-vessel on) and turns its gravity compensation off: it
+    lies on the surface under its weight and is pressed against it by the jaws instead of bending through it.
+    ``stiff_contacts=True`` (v1) gives the jaws and the vessel ``CLAMP_SOLREF`` / ``CLAMP_SOLIMP``, so that a closed
+    clamp holds the vessel's diameter between its jaws instead of sinking into it."""
     with resources.as_file(_asset_path(XML)) as path:
         spec = mujoco.MjSpec.from_file(str(path))
     G = mujoco.mjtGeom
@@ -161,6 +183,8 @@ def build_spec(organ: OrganShape = OrganShape(), vessel: VesselShape = VesselSha
                      size=[0.5 * JAW_WIDTH, 0.5 * JAW_THICKNESS, 0.5 * JAW_LENGTH],
                      pos=[0.0, side * (JAW_OPEN + 0.5 * JAW_THICKNESS), 0.5 * JAW_LENGTH],
                      contype=JAW_BIT, conaffinity=ORGAN_BIT | VESSEL_BIT, condim=3, friction=[0.8, 0.005, 0.0001])
+        if stiff_contacts:
+            _stiffen(spec.geom(f"jaw_{k}"))
         act = spec.add_actuator(name=f"jaw_{k}", target=f"jaw_{k}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
         act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
@@ -179,21 +203,25 @@ def build_spec(organ: OrganShape = OrganShape(), vessel: VesselShape = VesselSha
         spec.geom(name).group = TISSUE_GROUP  # the beams may land on them too
     verts, faces = organ.mesh()
     spec.add_mesh(name="organ", uservert=verts.ravel().tolist(), userface=faces.ravel().tolist())
+    organ_aff, vessel_aff = (JAW_BIT | VESSEL_BIT, JAW_BIT | ORGAN_BIT) if vessel_on_organ else (JAW_BIT, JAW_BIT)
     spec.worldbody.add_geom(name="organ", type=G.mjGEOM_MESH, meshname="organ", material="organ", group=TISSUE_GROUP,
-                            contype=ORGAN_BIT, conaffinity=JAW_BIT, condim=3)
+                            contype=ORGAN_BIT, conaffinity=organ_aff, condim=3)
     pts = vessel.centreline(organ)
     parent, origin = spec.worldbody, np.zeros(3)
     horizontal = np.array([-math.sin(math.radians(vessel.angle_deg)), math.cos(math.radians(vessel.angle_deg)), 0.0])
     for i in range(vessel.segments):
-        body = parent.add_body(name=f"vessel_{i}", pos=(pts[i] - origin).tolist(), gravcomp=1.0)
+        body = parent.add_body(name=f"vessel_{i}", pos=(pts[i] - origin).tolist(),
+                               gravcomp=0.0 if vessel_on_organ else 1.0)
         if i > 0:
             for axis_name, axis in (("bend", horizontal), ("swing", np.array([0.0, 0.0, 1.0]))):
                 body.add_joint(name=f"vessel_{i}_{axis_name}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis.tolist(),
                                stiffness=vessel.stiffness, damping=vessel.damping, armature=1e-6)
         body.add_geom(name=f"vessel_{i}", type=G.mjGEOM_CAPSULE, size=[vessel.radius, 0, 0],
                       fromto=[0.0, 0.0, 0.0, *(pts[i + 1] - pts[i]).tolist()], material="vessel",
-                      group=TISSUE_GROUP, density=1050.0, contype=VESSEL_BIT, conaffinity=JAW_BIT,
+                      group=TISSUE_GROUP, density=1050.0, contype=VESSEL_BIT, conaffinity=vessel_aff,
                       condim=3, friction=[0.5, 0.005, 0.0001])
+        if stiff_contacts:
+            _stiffen(spec.geom(f"vessel_{i}"))
         parent, origin = body, pts[i]
     end = spec.add_equality(name="vessel_tether", type=mujoco.mjtEq.mjEQ_CONNECT, name1=f"vessel_{vessel.segments - 1}",
                             name2="world", objtype=mujoco.mjtObj.mjOBJ_BODY)
@@ -201,9 +229,15 @@ def build_spec(organ: OrganShape = OrganShape(), vessel: VesselShape = VesselSha
     return spec
 
 
-def build_model(organ: OrganShape = OrganShape(), vessel: VesselShape = VesselShape()) -> mujoco.MjModel:
-    """Compile the scene (see the module doc)."""
-    return build_spec(organ, vessel).compile()
+def _stiffen(geom) -> None:
+    geom.solref = list(CLAMP_SOLREF)
+    geom.solimp = list(CLAMP_SOLIMP)
+
+
+def build_model(organ: OrganShape = OrganShape(), vessel: VesselShape = VesselShape(),
+                vessel_on_organ: bool = False, stiff_contacts: bool = False) -> mujoco.MjModel:
+    """Compile the scene (see the module doc and :func:`build_spec`)."""
+    return build_spec(organ, vessel, vessel_on_organ, stiff_contacts).compile()
 
 
 class ClampingPhysics:

@@ -3,7 +3,8 @@
 Conditions (Sec. 2.3-2.4): the staged controller (``visual_servo_staged``: ``J_i44`` identified by a 3 s open-loop
 omega_z probe, phi servoed under saturation, then the ``(u, v)`` block identified and u_c, v_c servoed holding phi,
 then ``J_i31`` and alpha), inside the Eq. 5 trocar force loop with the least-squares depth estimate, on
-``SurgEnvs/VesselClamping-v0`` with its default 640x480 endoscope, then the clamp closes. The paper's timeline
+``SurgEnvs/VesselClamping-v0`` with its default 640x480 endoscope, then the clamp closes; ``env_id`` picks the version (``--env``; default the newest, ``SurgEnvs/VesselClamping-v1``,
+on which a clamp must hold the vessel between its jaws; on v0 a clamp closed over the vessel counts). The paper's timeline
 (phi linear under saturation to ~15 s, u_c, v_c exponential from ~20 s to ~40 s, then alpha) is run in full
 (``horizon_s`` = 150 s: on the v1 arm the shaft starts tilted by up to 15 deg, so phi and (u, v) have further to
 go than in the paper). Initial configurations differ per episode (seed): endoscope pose, port placement and shaft
@@ -27,7 +28,8 @@ from surg_envs.evaluation import evaluate
 from surg_envs.metrics.clamping import FEATURES
 from surg_envs.results import machine_info, package_versions, write_record
 
-ENV_ID = "SurgEnvs/VesselClamping-v0"
+ENV_IDS = ("SurgEnvs/VesselClamping-v1", "SurgEnvs/VesselClamping-v0")
+ENV_ID = ENV_IDS[0]  # the newest clamping id (v1: the vessel lies on the organ, the clamp must hold it)
 HORIZON_S = 150.0
 TABLE_METRICS = ("time_to_converge_s", "clamp_time_s", "feature_error_px", "alpha_error_px", "phi_error_deg",
                  "max_lateral_force_N", "max_tissue_force_N", "clamp_success")
@@ -44,8 +46,8 @@ def robustness_conditions() -> dict[str, tuple[dict, dict]]:
     }
 
 
-def _evaluate(policy, env_kwargs, policy_kwargs, episodes, seed, progress):
-    return evaluate(ENV_ID, lambda env: policy_for(env, policy, **policy_kwargs), episodes=episodes, seed=seed,
+def _evaluate(env_id, policy, env_kwargs, policy_kwargs, episodes, seed, progress):
+    return evaluate(env_id, lambda env: policy_for(env, policy, **policy_kwargs), episodes=episodes, seed=seed,
                     env_kwargs=env_kwargs, policy_name=policy, policy_params=policy_kwargs, progress=progress)
 
 
@@ -61,8 +63,10 @@ def stage_times(trace: Mapping) -> dict[str, float]:
 
 
 def run(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True,
-        horizon_s: float = HORIZON_S, policy_kwargs: Mapping | None = None) -> dict:
+        horizon_s: float = HORIZON_S, policy_kwargs: Mapping | None = None, env_id: str = ENV_ID) -> dict:
     """Rows (aggregates over ``episodes`` initial configurations) and the first episode's traces per row."""
+    if env_id not in ENV_IDS:
+        raise ValueError(f"env_id must be one of {ENV_IDS}, got {env_id!r}")
     policy_kwargs = dict(policy_kwargs or {})
     env_kwargs = {"horizon_s": float(horizon_s)}
     rows, traces = [], {}
@@ -71,12 +75,12 @@ def run(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bo
         cells += [(c, "visual_servo_staged", e, p) for c, (e, p) in robustness_conditions().items()]
     for cond, policy, extra_env, extra_pol in cells:
         ekw, pkw = {**env_kwargs, **extra_env}, {**policy_kwargs, **extra_pol}
-        res = _evaluate(policy, ekw, pkw, episodes, seed, progress)
+        res = _evaluate(env_id, policy, ekw, pkw, episodes, seed, progress)
         rows.append({"condition": cond, "policy": policy, "env_kwargs": ekw, "policy_kwargs": pkw,
                      "aggregate": res["aggregate"], "per_episode": res["per_episode"],
                      "stage_times_s": stage_times(res["traces"][0]) if policy == "visual_servo_staged" else {}})
         traces[(cond, policy)] = res["traces"][0]
-    return {"rows": rows, "traces": traces, "episodes": episodes, "seed": seed, "horizon_s": horizon_s,
+    return {"env_id": env_id, "rows": rows, "traces": traces, "episodes": episodes, "seed": seed, "horizon_s": horizon_s,
             "versions": package_versions(), "machine": machine_info()}
 
 
@@ -89,11 +93,31 @@ def _cell(aggregate: Mapping, metric: str) -> str:
     return cell(aggregate, metric)
 
 
+def _value(v) -> str:
+    if v is None:
+        return "never"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return f"{v:.3g}" if isinstance(v, (int, float)) else str(v)
+
+
 def markdown_table(result: Mapping) -> str:
-    lines = ["| condition | policy | " + " | ".join(TABLE_METRICS) + " |", "|" + "---|" * (2 + len(TABLE_METRICS))]
+    lines = [f"{result.get('env_id', ENV_ID)}, {result['episodes']} initial configurations (seeds {result['seed']}.."
+             f"{result['seed'] + result['episodes'] - 1}), horizon {result['horizon_s']:g} s; mean ± std:", "",
+             "| condition | policy | " + " | ".join(TABLE_METRICS) + " |", "|" + "---|" * (2 + len(TABLE_METRICS))]
     for r in result["rows"]:
         lines.append(f"| {r['condition']} | {r['policy']} | "
                      + " | ".join(_cell(r["aggregate"], m) for m in TABLE_METRICS) + " |")
+    lines += ["", "Per initial configuration (nominal; seed = episode's reset seed):", "",
+              "| policy | seed | " + " | ".join(TABLE_METRICS) + " | termination |",
+              "|" + "---|" * (3 + len(TABLE_METRICS))]
+    for r in result["rows"]:
+        if r["condition"] != "nominal":
+            continue
+        for ep in r["per_episode"]:
+            m = ep["metrics"]
+            lines.append(f"| {r['policy']} | {ep['seed']} | " + " | ".join(_value(m.get(k)) for k in TABLE_METRICS)
+                         + f" | {m.get('termination_reason', '-')} |")
     staged = [r for r in result["rows"] if r["stage_times_s"] and r["condition"] == "nominal"]
     if staged:
         st = staged[0]["stage_times_s"]
@@ -131,7 +155,7 @@ def plot(result: Mapping, path: str) -> None:
         ax.grid(alpha=0.3)
         ax.legend(loc="upper right")
     axes[-1].set_xlabel("time (s)  (grey: on-line Jacobian identification)")
-    fig.suptitle("Krupa et al. Fig. 7 conditions, simulated (SurgEnvs/VesselClamping-v0, visual_servo_staged)")
+    fig.suptitle(f"Krupa et al. Fig. 7 conditions, simulated ({result.get('env_id', ENV_ID)}, visual_servo_staged)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -142,5 +166,6 @@ def write(result: Mapping, out_dir: str) -> dict[str, str]:
     return write_record(out_dir, "krupa_fig7", record, markdown_table(result), lambda path: plot(result, path))
 
 
-def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True) -> dict:
-    return run(episodes=episodes, seed=seed, robustness=robustness, progress=progress)
+def run_cli(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bool = True,
+            env_id: str = ENV_ID) -> dict:
+    return run(episodes=episodes, seed=seed, robustness=robustness, progress=progress, env_id=env_id)
