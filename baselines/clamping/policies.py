@@ -96,9 +96,11 @@ class VisualServoPolicy(Policy):
         s, valid = self._features(observation, state)
         s = self._filter(s, valid)
         self._lost_for = np.where(valid, 0.0, self._lost_for + self.dt)
-        valid = valid | ((self._lost_for <= self.params["coast_s"] + 1e-9) & (self._filtered is not None))
+        coasting = valid | ((self._lost_for <= self.params["coast_s"] + 1e-9) & (self._filtered is not None))
         sl = self._sl
-        w_star = self.servo.step(s, state[sl["target"]], self.dt, valid)
+        # a probe fits only features measured now (a held value would pull the Eq. 8 slope towards 0); the servo
+        # laws coast through short losses on the held value
+        w_star = self.servo.step(s, state[sl["target"]], self.dt, valid if self.servo.identifying else coasting)
         if self.servo.converged:
             self._converged_for += self.dt
             if self._converged_for >= self.params["close_delay_s"] - 1e-9:

@@ -154,6 +154,11 @@ class _StagedMachine:
         return "failed" if self.failure else self._stages[self._index][0]
 
     @property
+    def identifying(self) -> bool:
+        """True while a probe stage runs (its samples must be features measured now, not held ones)."""
+        return not self.failure and self._stages[self._index][1] == "identify"
+
+    @property
     def converged(self) -> bool:
         return self.stage == "done"
 
