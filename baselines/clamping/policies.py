@@ -21,7 +21,8 @@ from types import MappingProxyType
 import numpy as np
 
 from baselines.clamping.spot_extraction import ExtractionSettings, extract_spots
-from baselines.clamping.visual_servo import DirectVisualServo, ServoSettings, StagedVisualServo
+from baselines.clamping.visual_servo import (DirectVisualServo, PhiFirstDirectVisualServo, ServoSettings,
+                                             StagedVisualServo)
 from baselines.trocar.compliance import TrocarCompliance
 from baselines.trocar.depth_estimation import ConstantDepth, LeastSquaresDepth
 from baselines.trocar.hybrid_force_motion import DEFAULT_K
@@ -141,10 +142,18 @@ class VisualServoStagedPolicy(VisualServoPolicy):
 
 
 class VisualServoDirectPolicy(VisualServoPolicy):
-    """Comparator: every Eq. 8 entry identified up front, then all four features servoed at once."""
+    """Comparator: every Eq. 8 entry identified up front, then all four features servoed at once (Eq. 9 with the full
+    identified J_i, the same saturation, Eq. 5 loop and clamp closing). ``phi_first=True``: the staged controller's
+    phase 1 first (phi servoed with ``J_i44``), then the direct controller
+    (:class:`~baselines.clamping.visual_servo.PhiFirstDirectVisualServo`)."""
 
     name = "visual_servo_direct"
     servo_class = DirectVisualServo
+    defaults = MappingProxyType({**VisualServoPolicy.defaults, "phi_first": False})
+
+    def reset(self, seed: int | None = None) -> None:
+        self.servo_class = PhiFirstDirectVisualServo if self.params["phi_first"] else DirectVisualServo
+        super().reset(seed)
 
 
 class VisualServoStagedPixelsPolicy(VisualServoPolicy):

@@ -28,6 +28,7 @@ zero and the dwell restarts. A singular identified block stops the controller in
 reason in :attr:`failure`).
 
 :class:`DirectVisualServo`: identifies all the Eq. 8 entries up front, then servoes all four features at once.
+:class:`PhiFirstDirectVisualServo`: phase 1 of the staged plan, then the direct controller.
 """
 
 from __future__ import annotations
@@ -253,6 +254,24 @@ class DirectVisualServo(_StagedMachine):
     def __init__(self, settings: ServoSettings | None = None, J_init=None, identify: bool = True):
         st = settings or ServoSettings()
         self.STAGES = (
+            ("identify", "identify", EQ8_ENTRIES),
+            ("servo", "servo", ALL, ALL, ALL),
+            ("done", "servo", ALL, ALL, ALL),
+        )
+        super().__init__(st, J_init, identify)
+
+
+class PhiFirstDirectVisualServo(_StagedMachine):
+    """Comparator: the staged controller's phase 1 (``J_i44`` probe, phi servoed), then, with the LED turned towards
+    the endoscope, every Eq. 8 entry identified and all four features servoed at once (the direct law). It separates
+    what the staging buys by visibility (the LED, hence alpha, is hidden until phi turns the tool) from what it buys
+    by decoupling."""
+
+    def __init__(self, settings: ServoSettings | None = None, J_init=None, identify: bool = True):
+        st = settings or ServoSettings()
+        self.STAGES = (
+            ("identify_phi", "identify", STAGE_ENTRIES["phi"]),
+            ("phi", "servo", (PHI,), (OMEGA_Z,), (PHI,)),
             ("identify", "identify", EQ8_ENTRIES),
             ("servo", "servo", ALL, ALL, ALL),
             ("done", "servo", ALL, ALL, ALL),

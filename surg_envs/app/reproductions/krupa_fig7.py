@@ -9,7 +9,8 @@ on which a clamp must hold the vessel between its jaws; on v0 a clamp closed ove
 (``horizon_s`` = 150 s: on the v1 arm the shaft starts tilted by up to 15 deg, so phi and (u, v) have further to
 go than in the paper). Initial configurations differ per episode (seed): endoscope pose, port placement and shaft
 tilt, insertion depth, wall stiffness, clamping point on the vessel. The comparator ``visual_servo_direct`` (all Eq. 8 entries identified up
-front, all features at once) runs on the same seeds.
+front, all features at once) runs on the same seeds, and once more after the staged plan's phase 1 (``phi_first``:
+the LED, hence alpha, is hidden behind the tool until phi turns it towards the endoscope).
 
 Robustness rows (``robustness=True``) rerun the staged controller, unchanged, under: pixel noise 1 px (default 0.2),
 5 % spot dropouts per frame, a +5 deg field-of-view calibration error (the controller uses no calibration: the row
@@ -34,6 +35,9 @@ HORIZON_S = 150.0
 TABLE_METRICS = ("time_to_converge_s", "clamp_time_s", "feature_error_px", "alpha_error_px", "phi_error_deg",
                  "max_lateral_force_N", "max_tissue_force_N", "clamp_success")
 STAGES = ("identify_phi", "phi", "identify_uv", "uv", "identify_alpha", "alpha", "done")
+
+
+PHI_FIRST = "nominal, phi servoed first"
 
 
 def robustness_conditions() -> dict[str, tuple[dict, dict]]:
@@ -70,7 +74,8 @@ def run(episodes: int = 3, seed: int = 0, robustness: bool = False, progress: bo
     policy_kwargs = dict(policy_kwargs or {})
     env_kwargs = {"horizon_s": float(horizon_s)}
     rows, traces = [], {}
-    cells = [("nominal", "visual_servo_staged", {}, {}), ("nominal", "visual_servo_direct", {}, {})]
+    cells = [("nominal", "visual_servo_staged", {}, {}), ("nominal", "visual_servo_direct", {}, {}),
+             (PHI_FIRST, "visual_servo_direct", {}, {"phi_first": True})]
     if robustness:
         cells += [(c, "visual_servo_staged", e, p) for c, (e, p) in robustness_conditions().items()]
     for cond, policy, extra_env, extra_pol in cells:
@@ -109,14 +114,14 @@ def markdown_table(result: Mapping) -> str:
         lines.append(f"| {r['condition']} | {r['policy']} | "
                      + " | ".join(_cell(r["aggregate"], m) for m in TABLE_METRICS) + " |")
     lines += ["", "Per initial configuration (nominal; seed = episode's reset seed):", "",
-              "| policy | seed | " + " | ".join(TABLE_METRICS) + " | termination |",
-              "|" + "---|" * (3 + len(TABLE_METRICS))]
+              "| condition | policy | seed | " + " | ".join(TABLE_METRICS) + " | termination |",
+              "|" + "---|" * (4 + len(TABLE_METRICS))]
     for r in result["rows"]:
-        if r["condition"] != "nominal":
+        if not r["condition"].startswith("nominal"):
             continue
         for ep in r["per_episode"]:
             m = ep["metrics"]
-            lines.append(f"| {r['policy']} | {ep['seed']} | " + " | ".join(_value(m.get(k)) for k in TABLE_METRICS)
+            lines.append(f"| {r['condition']} | {r['policy']} | {ep['seed']} | " + " | ".join(_value(m.get(k)) for k in TABLE_METRICS)
                          + f" | {m.get('termination_reason', '-')} |")
     staged = [r for r in result["rows"] if r["stage_times_s"] and r["condition"] == "nominal"]
     if staged:
