@@ -108,3 +108,18 @@ def test_v1_clamp_needs_the_vessel_between_the_jaws(make):
         if term or trunc:
             break
     assert v0_rule > 100 and not info["success"]
+
+
+def test_direct_comparator_cannot_identify_alpha_behind_the_tool(make):
+    """At every start the LED faces away from the endoscope (the target roll turns it towards it): the up-front
+    probes measure no alpha, so visual_servo_direct stops after them with J_i31..J_i34 unidentified (not fitted to
+    held values)."""
+    env = make(V1, horizon_s=12.0)
+    pol = policy_for(env, "visual_servo_direct")
+    obs, info = env.reset(seed=0)
+    pol.reset(seed=0)
+    assert not info["marker_visible"][2] and info["led_occluded"]
+    for _ in range(950):
+        obs, *_ = env.step(pol.act(obs))
+    assert pol.stage == "failed"
+    assert all(name in pol.servo.failure for name in ("J_i31", "J_i32", "J_i33", "J_i34"))

@@ -9,6 +9,7 @@ import pytest
 from baselines.clamping import image_jacobian as ij
 from baselines.clamping.visual_servo import (
     DirectVisualServo,
+    PhiFirstDirectVisualServo,
     ServoSettings,
     StagedVisualServo,
     eq9_command,
@@ -250,6 +251,21 @@ def test_direct_controller_converges_all_at_once():
     assert np.all(np.abs(ws[a : a + 50]) > 0.0)  # all four DOFs active from the start
     rel = np.abs(ctrl.J_hat - J_TRUE)[np.abs(J_TRUE) >= 100] / np.abs(J_TRUE)[np.abs(J_TRUE) >= 100]
     assert rel.max() < 0.03
+
+
+def test_direct_controller_fails_cleanly_when_alpha_is_never_seen_and_phi_first_recovers():
+    """VesselClamping's start: the LED (alpha) hidden until phi turns the tool. The up-front probes get no alpha
+    samples (held values must not count: they would fit J_i3k = 0); phase 1 first makes it visible."""
+    hidden = lambda t: np.array([True, True, False, True])  # noqa: E731
+    ctrl = DirectVisualServo(ServoSettings())
+    simulate(ctrl, J_TRUE, duration=12.0, dropout=hidden)
+    assert ctrl.stage == "failed" and all(name in ctrl.failure for name in ("J_i31", "J_i32", "J_i33", "J_i34"))
+    settings = ServoSettings()
+    ctrl = PhiFirstDirectVisualServo(settings)
+    visible_after = lambda t: np.array([True, True, t > 5.0, True])  # noqa: E731
+    t, stages, ss, ws = simulate(ctrl, J_TRUE, dropout=visible_after, duration=100.0)
+    assert [name for name, _ in ctrl.stage_log] == ["identify_phi", "phi", "identify", "servo", "done"]
+    assert ctrl.converged and np.all(np.abs(_errors(ss)[-1]) <= settings.tolerances)
 
 
 def test_settings_validation():
