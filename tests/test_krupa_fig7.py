@@ -17,9 +17,11 @@ def test_reproduction_rows_stage_times_and_files(tmp_path):
     assert list(st) == list(krupa_fig7.STAGES)
     assert all(a < b for a, b in zip(list(st.values()), list(st.values())[1:]))
     assert st["phi"] >= 1.0 - 1e-6  # the omega_z probe lasts phi_probe_s before phase 1
-    assert ("nominal", "visual_servo_direct") in rows
+    assert ("nominal", "visual_servo_direct") in rows and (krupa_fig7.PHI_FIRST, "visual_servo_direct") in rows
+    assert result["env_id"] == "SurgEnvs/VesselClamping-v1"  # the newest clamping id by default
     table = krupa_fig7.markdown_table(result)
     assert "| nominal | visual_servo_staged |" in table and "Stage entry times" in table
+    assert "| nominal | visual_servo_staged | 1 | " in table  # one row per initial configuration
     paths = krupa_fig7.write(result, str(tmp_path))
     data = json.loads((tmp_path / "krupa_fig7.json").read_text())
     assert data["rows"][0]["stage_times_s"] == st
