@@ -10,3 +10,4 @@ small:
   SurgEnvs/BeatingHeart-v1: {ppo: 300000, sac: 25000, td3: 25000}
   SurgEnvs/BeatingHeart-v2: {ppo: 300000, sac: 25000, td3: 25000}
   SurgEnvs/VesselClamping-v0: {ppo: 300000, sac: 20000, td3: 20000}
+  SurgEnvs/VesselClamping-v1: {ppo: 300000, sac: 20000, td3: 20000}

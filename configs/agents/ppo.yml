@@ -55,7 +55,7 @@ SurgEnvs/CleaningSuction-v0:
 SurgEnvs/BeatingHeart-v1: *beating_heart
 
 # VesselClamping: features observation (default obs_mode); pixels: configs/agents/pixels/ppo.yml
-SurgEnvs/VesselClamping-v0:
+SurgEnvs/VesselClamping-v0: &vessel_clamping
   n_timesteps: !!float 2e6
   policy: 'MlpPolicy'
   normalize: true
@@ -75,3 +75,6 @@ SurgEnvs/VesselClamping-v0:
 # --env-kwargs: {"action_mode": "twist", "max_linear_velocity": 0.1, "max_angular_velocity": 1.0,
 #                "offset_curriculum_episodes": 15}
 SurgEnvs/BeatingHeart-v2: *beating_heart
+
+# v1 (the vessel on the organ, a clamp must hold it): the same hyperparameters
+SurgEnvs/VesselClamping-v1: *vessel_clamping

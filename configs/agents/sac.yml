@@ -48,7 +48,7 @@ SurgEnvs/CleaningSuction-v0:
 SurgEnvs/BeatingHeart-v1: *beating_heart
 
 # VesselClamping: features observation (default obs_mode); pixels: configs/agents/pixels/sac.yml
-SurgEnvs/VesselClamping-v0:
+SurgEnvs/VesselClamping-v0: &vessel_clamping
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   normalize: true
@@ -64,3 +64,6 @@ SurgEnvs/VesselClamping-v0:
 
 # v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task"
 SurgEnvs/BeatingHeart-v2: *beating_heart
+
+# v1 (the vessel on the organ, a clamp must hold it): the same hyperparameters
+SurgEnvs/VesselClamping-v1: *vessel_clamping
