@@ -36,6 +36,7 @@ POLICIES = {
     "SurgEnvs/VesselClamping-v0": ("zero", "random", "visual_servo_staged"),
     "SurgEnvs/BeatingHeart-v2": ("zero", "random", "duindam_sastry"),
     "SurgEnvs/BeatingHeart-v3": ("zero", "random", "duindam_sastry"),
+    "SurgEnvs/VesselClamping-v1": ("zero", "random", "visual_servo_staged"),
 }
 #: policy parameters a recorded id needs to replay its reference exactly (the parameters' defaults changed later)
 #: (the trust gate's noise floor, hysteresis and respiratory basis size of issue 14 came after v0-v2 were recorded;
@@ -46,6 +47,7 @@ POLICY_KWARGS = {
     ("SurgEnvs/BeatingHeart-v1", "duindam_sastry"): _HEART_GATE_V1,
     ("SurgEnvs/BeatingHeart-v2", "duindam_sastry"): _HEART_GATE_V1,
     ("SurgEnvs/CleaningSuction-v0", "sweep_and_suction"): {"aim": "centre"},
+    ("SurgEnvs/VesselClamping-v0", "visual_servo_staged"): {"hold_when_closed": False},
 }
 
 

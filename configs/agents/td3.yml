@@ -51,7 +51,7 @@ SurgEnvs/CleaningSuction-v0: &cleaning_suction
 SurgEnvs/BeatingHeart-v1: *beating_heart
 
 # VesselClamping: features observation (default obs_mode); pixels: configs/agents/pixels/td3.yml
-SurgEnvs/VesselClamping-v0:
+SurgEnvs/VesselClamping-v0: &vessel_clamping
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   normalize: true
@@ -72,3 +72,6 @@ SurgEnvs/BeatingHeart-v3: *beating_heart  # v2 with the harmonic phases from mot
 
 # v1 changes the liquid's flow constants, not the task or its spaces: the same hyperparameters
 SurgEnvs/CleaningSuction-v1: *cleaning_suction
+
+# v1 (the vessel on the organ, a clamp must hold it): the same hyperparameters
+SurgEnvs/VesselClamping-v1: *vessel_clamping

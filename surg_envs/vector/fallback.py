@@ -49,7 +49,7 @@ class BeatingHeartSyncVectorEnv(SyncFallbackVectorEnv):
 
 
 class VesselClampingSyncVectorEnv(SyncFallbackVectorEnv):
-    """SurgEnvs/VesselClamping-v0's vector entry point (fallback, not native)."""
+    """SurgEnvs/VesselClamping-v0 and -v1: vector entry point (fallback, not native)."""
 
     env_entry_point = "surg_envs.envs.vessel_clamping:VesselClampingEnv"
 
