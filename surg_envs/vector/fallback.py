@@ -2,7 +2,7 @@
 (Gymnasium's ``SyncVectorEnv``), so ``make_vec(..., vectorization_mode="vector_entry_point")`` works for every id
 with the same autoreset, ``info`` and seeding conventions as the native ones, without their speed.
 
-Used by: SurgEnvs/VesselClamping-v0 and SurgEnvs/CleaningSuction-v0 (their per-step sensing, laser-spot ray casts,
+Used by: SurgEnvs/VesselClamping-v0/v1 and SurgEnvs/CleaningSuction-v0/v1 (their per-step sensing, laser-spot ray casts,
 the endoscope image and the height-field liquid model, is per-env Python and rendering that is not batched yet),
 and SurgEnvs/BeatingHeart-v* with recorded inputs (``heart_recording`` or ``ecg``; the synthetic inputs are native,
 ``surg_envs/vector/heart.py``). See the README's "Native vector envs" section.
