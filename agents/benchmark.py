@@ -13,7 +13,7 @@ import numpy as np
 
 from agents.run_files import RunError, read_run
 from agents.stats import add_statistics, attach_curve_bands, draw_bands
-from agents.train import learning_curve, train
+from agents.train import evaluation_env_kwargs, learning_curve, train
 from agents.zoo_config import ConfigError, load_budget, load_hyperparameters
 from baselines import registry
 from surg_envs.evaluation import aggregate, evaluate
@@ -45,7 +45,7 @@ def _evaluate_run(env_id, run_dir, episodes, progress):
                          env_id=env_id)
 
     return evaluate(env_id, factory, episodes=episodes, seed=EVAL_SEED, policy_name=f"sb3:{run_dir}",
-                    progress=progress, keep_traces=0)
+                    env_kwargs=evaluation_env_kwargs(read_run(run_dir)), progress=progress, keep_traces=0)
 
 
 def _train_or_reuse(env_id, algo, seed, steps, run_dir, overwrite, progress, log) -> dict:

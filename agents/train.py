@@ -259,9 +259,9 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
             remove_run(run_dir)  # only what a previous run wrote: the user's own files stay
         hp, source = load_hyperparameters(algo, env_id, config)
         source = str(source)
-        env_kwargs = dict(env_kwargs or {})
-        if residual:  # the env kwargs the base controller needs (e.g. privileged=True), the user's win
-            env_kwargs = {**residual.get("env_kwargs", {}), **env_kwargs}
+        # the config's env kwargs, then those the base controller needs (e.g. privileged=True); the user's win
+        env_kwargs = {**dict(hp.get("env_kwargs") or {}), **(residual.get("env_kwargs", {}) if residual else {}),
+                      **dict(env_kwargs or {})}
         check_env_kwargs(env_id, env_kwargs)  # before the run directory exists
         target = int(timesteps or hp["n_timesteps"])
         if n_envs is not None:
@@ -271,6 +271,8 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
     work = dict(hp)
     work.pop("n_timesteps")
     policy = work.pop("policy")
+    work.pop("env_kwargs", None)
+    eval_env_kwargs = dict(work.pop("eval_env_kwargs", None) or {})
     normalize = work.pop("normalize", False)
     norm_kwargs = dict(norm_obs=True, norm_reward=True) if normalize is True else (
         dict(normalize) if isinstance(normalize, dict) else {})
@@ -321,6 +323,7 @@ def train(env_id: str, algo: str, *, config: str | None = None, seed: int | None
     info = {"env_id": env_id, "algo": algo, "seed": seed, "target_timesteps": target, "status": "running",
             "timesteps_done": int(model.num_timesteps), "wall_time_s": wall_before,
             "segments": int((previous or {}).get("segments", 0)) + 1, "device": device,
+            "env_kwargs": env_kwargs, "eval_env_kwargs": eval_env_kwargs,
             **({"residual": residual} if residual else {}), **_versions()}
 
     def record(m=None, **extra):
@@ -383,6 +386,12 @@ def check_env_kwargs(env_id: str, env_kwargs: dict) -> None:
         gym.make(env_id, **env_kwargs).close()
     except (TypeError, ValueError) as e:
         raise RunError(f"--env-kwargs: {env_id}: {e}") from None
+
+
+def evaluation_env_kwargs(run: dict) -> dict:
+    """The env kwargs a trained run is evaluated with: those it trained with (``run.json`` ``env_kwargs``) with
+    the config's ``eval_env_kwargs`` on top (e.g. a training curriculum switched off)."""
+    return {**dict(run.get("env_kwargs") or {}), **dict(run.get("eval_env_kwargs") or {})}
 
 
 def learning_curve(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:

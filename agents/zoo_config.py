@@ -2,7 +2,9 @@
 
 A file ``configs/agents/<algo>.yml`` maps env ids to hyperparameters: the zoo's own keys (``n_timesteps``,
 ``policy``, ``normalize``, ``n_envs``, ``policy_kwargs`` as a ``"dict(...)"`` string, ``noise_type``/
-``noise_std`` for off-policy exploration noise, ``learning_rate`` possibly ``"lin_<x>"``) and any constructor
+``noise_std`` for off-policy exploration noise, ``learning_rate`` possibly ``"lin_<x>"``, ``env_kwargs``: the
+``gymnasium.make`` kwargs the agent trains and is evaluated with (``--env-kwargs`` entries win), and
+``eval_env_kwargs``: overrides for evaluation only, e.g. a training curriculum switched off) and any constructor
 argument of the SB3 algorithm. Unknown keys and missing required keys are errors.
 """
 
@@ -15,7 +17,7 @@ from pathlib import Path
 import yaml
 
 ZOO_KEYS = {"n_timesteps", "policy", "normalize", "n_envs", "policy_kwargs", "noise_type", "noise_std",
-            "env_wrapper", "frame_stack", "callback", "normalize_kwargs"}
+            "env_wrapper", "frame_stack", "callback", "normalize_kwargs", "env_kwargs", "eval_env_kwargs"}
 UNSUPPORTED_ZOO_KEYS = {"env_wrapper", "frame_stack", "callback"}
 #: SB3 constructor arguments that ``surg-envs train`` sets itself: refused in a config, with where to set them
 #: (``device:`` is honoured: ``--device`` overrides it)
@@ -124,6 +126,9 @@ def _check_values(env_id: str, hp: dict, path) -> None:
 
     if "n_envs" in hp and (isinstance(hp["n_envs"], bool) or not isinstance(hp["n_envs"], int) or hp["n_envs"] < 1):
         bad("n_envs", "a positive integer")
+    for key in ("env_kwargs", "eval_env_kwargs"):
+        if key in hp and not isinstance(hp[key], dict):
+            bad(key, "a mapping of gymnasium.make kwargs")
     if "normalize" in hp and not isinstance(hp["normalize"], (bool, dict)):
         bad("normalize", "true, false or a mapping of VecNormalize arguments")
     if "noise_type" in hp and hp["noise_type"] not in ("normal", "ornstein-uhlenbeck"):

@@ -91,3 +91,69 @@ def test_bad_learnable_arguments_are_refused_in_one_line():
         gym.make(V2, reward_form="exp")
     with pytest.raises(ValueError, match="offset_curriculum_episodes"):
         gym.make(V2, offset_curriculum_episodes=-1)
+
+
+def _hold(action, mode, steps=30):
+    env = gym.make(V2, action_mode=mode, initial_offset_m=0.0, initial_offset_deg=0.0, respiration_scale=0.0,
+                   cardiac_scale=0.0, pose_noise_pos_m=0.0, pose_noise_rot_deg=0.0)
+    obs, _ = env.reset(seed=0)
+    p0 = obs[7:10].copy()
+    for _ in range(steps):
+        obs, *_ = env.step(np.asarray(action, dtype=np.float32))
+    env.close()
+    return obs[7:10] - p0, obs[14:20]
+
+
+def test_origin_twist_commands_the_tool_origin_velocity_so_rotating_leaves_the_origin_in_place():
+    spin = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0]  # 1 rad/s about world x at the default 2 rad/s limit
+    moved_spatial, _ = _hold(spin, "twist")
+    moved_origin, tw = _hold(spin, "origin_twist")
+    # the spatial twist (omega, v) with v = 0 swings the origin (~0.12 m from the world origin) at omega x p
+    assert np.linalg.norm(moved_spatial) > 0.02
+    assert np.linalg.norm(moved_origin) < 1e-4
+    assert tw[0] == pytest.approx(1.0, rel=0.02)
+    # the linear part is the origin's velocity: 0.1 m/s along y for 0.3 s (the loop settles in ~0.1 s)
+    moved, _ = _hold([0, 0, 0, 0, 0.5, 0], "origin_twist")
+    assert moved[1] == pytest.approx(0.1 * 0.3 - 0.1 / 50.0, rel=0.05)
+    assert abs(moved[0]) < 1e-4 and abs(moved[2]) < 1e-4
+
+
+def test_a_linear_feedback_of_the_relative_errors_in_origin_twist_mode_tracks_as_well_as_heart_feedback():
+    """Representability: ``a = -K (R_h e_p / v_max, R_h e_r / w_max)``, read from the observation only."""
+    from surg_envs.geometry import se3
+
+    env = gym.make(V2, action_mode="origin_twist", max_linear_velocity=0.1, max_angular_velocity=1.0,
+                   horizon_s=6.0)
+    obs, _ = env.reset(seed=10_000)
+    errs = []
+    while True:
+        r_h = se3.quat_to_mat(obs[3:7].astype(float))
+        a = np.concatenate([-40.0 * r_h @ obs[33:36] / 1.0, -40.0 * r_h @ obs[30:33] / 0.1])
+        obs, _, term, trunc, info = env.step(np.clip(a, -1, 1).astype(np.float32))
+        errs.append((info["position_error_mm"], info["orientation_error_deg"]))
+        if term or trunc:
+            break
+    env.close()
+    rms = np.sqrt(np.mean(np.square(errs[100:]), axis=0))
+    assert len(errs) == 600 and not term
+    assert rms[0] < 0.92 and rms[1] < 0.7  # heart_feedback on v2: 0.92 mm, 0.62 deg
+
+
+def test_relative_obs_mode_keeps_only_the_feedback_blocks_with_the_same_values():
+    full, rel = gym.make(V2), gym.make(V2, obs_mode="relative")
+    layout = rel.unwrapped.policy_params()["obs_layout"]
+    assert sorted(layout) == sorted(["relative_position_error", "relative_rotation_error", "tool_twist",
+                                     "ventilator_phase", "cardiac_phase"])
+    assert rel.observation_space.shape == (16,)
+    full_layout = full.unwrapped.policy_params()["obs_layout"]
+    o_full, _ = full.reset(seed=1)
+    o_rel, _ = rel.reset(seed=1)
+    for _ in range(5):
+        a = np.full(6, 0.1, dtype=np.float32)
+        o_full, *_ = full.step(a)
+        o_rel, *_ = rel.step(a)
+    for name, (lo, hi) in layout.items():
+        assert np.array_equal(o_rel[lo:hi], o_full[slice(*full_layout[name])]), name
+    assert gym.make(V2, obs_mode="relative", privileged=True).observation_space.shape == (16 + 19,)
+    with pytest.raises(ValueError, match="obs_mode"):
+        gym.make(V2, obs_mode="pixels")

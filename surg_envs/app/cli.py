@@ -190,6 +190,11 @@ def cmd_evaluate(args) -> int:
     factory = policy_factory(policy, env_id, policy_kwargs)
     if not policy.startswith("sb3:"):
         env_kwargs = {**registry.env_kwargs_for(policy, env_id), **env_kwargs}
+    else:  # a trained agent: the env kwargs it was trained and is evaluated with (run.json), --env-kwargs win
+        from agents.sb3_policy import read_policy_run
+        from agents.train import evaluation_env_kwargs
+
+        env_kwargs = {**evaluation_env_kwargs(read_policy_run(policy[4:])), **env_kwargs}
     try:
         result = evaluate(env_id, factory, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
                           policy_name=policy, progress=not args.quiet)

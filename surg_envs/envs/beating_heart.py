@@ -22,8 +22,13 @@ from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.validation import check_bool, check_choice, check_number
 
 DEG = math.pi / 180.0
-ACTION_MODES = ("acceleration", "twist")
+ACTION_MODES = ("acceleration", "twist", "origin_twist")
 REFERENCE_SCHEDULES = ("constant", "fig4")
+#: observation modes: ``full`` (every block, the reference controllers' input) and ``relative`` (only the blocks a
+#: feedback law needs: relative errors, tool twist, the two phases; no absolute poses, constants or raw ECG)
+OBS_MODES = ("full", "relative")
+RELATIVE_BLOCKS = ("relative_position_error", "relative_rotation_error", "tool_twist", "ventilator_phase",
+                   "cardiac_phase")
 #: reward forms: ``eq12`` (v0/v1: -J of Eq. 12) and ``log`` (v2: -log(1 + J_term) per term, bounded growth)
 REWARD_FORMS = ("eq12", "log")
 DEFAULT_REWARD_WEIGHTS = {"position": -1.0, "orientation": -1.0, "termination": -1.0}
@@ -73,7 +78,11 @@ class BeatingHeartEnv(MujocoTaskEnv):
     ``v = p_dot - omega x p``), scaled by ``max_angular_acceleration`` (rad/s^2) and ``max_linear_acceleration``
     (m/s^2). The env applies the generalised force that produces it (held over the control period).
     ``action_mode="twist"``: the desired spatial twist ``(omega, v)`` scaled by ``max_angular_velocity`` and
-    ``max_linear_velocity``, tracked by an acceleration loop of gain ``twist_gain`` (1/s). NaN/inf raise
+    ``max_linear_velocity``, tracked by an acceleration loop of gain ``twist_gain`` (1/s).
+    ``action_mode="origin_twist"``: the same loop, but the linear part of the action is the velocity ``p_dot`` of
+    the tool frame's origin (world frame), as a robot's Cartesian velocity interface takes it, instead of the
+    spatial ``v = p_dot - omega x p``: rotating the tool does not move its origin (with the spatial twist, an
+    angular velocity swings the origin, ~0.12 m from the world origin, at ``omega x p``). NaN/inf raise
     ``ValueError``; out-of-range actions are clipped and counted in ``info["n_clipped_actions"]``.
 
     ## Observation space
@@ -218,6 +227,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
         reward_weights: dict[str, float] | None = None,
         reward_form: str = "eq12",
         offset_curriculum_episodes: int = 0,
+        obs_mode: str = "full",
         privileged: bool = False,
         width: int = 640,
         height: int = 480,
@@ -230,10 +240,11 @@ class BeatingHeartEnv(MujocoTaskEnv):
                                    + [check_number("max_linear_acceleration", max_linear_acceleration, 0, 1e3, lo_open=True)] * 3)
         self._vel_scale = np.array([check_number("max_angular_velocity", max_angular_velocity, 0, 100, lo_open=True)] * 3
                                    + [check_number("max_linear_velocity", max_linear_velocity, 0, 10, lo_open=True)] * 3)
+        twist_loop = self.action_mode != "acceleration"
         self.twist_gain = check_number(  # its bound depends on control_freq only where it is used
-            "twist_gain" if self.action_mode != "twist" else f"twist_gain (at most 0.5 * control_freq with "
-            f"action_mode='twist', control_freq={1 / self.control_dt:g} Hz)", twist_gain, 0.1,
-            0.5 / self.control_dt if self.action_mode == "twist" else 1e4)
+            "twist_gain" if not twist_loop else f"twist_gain (at most 0.5 * control_freq with "
+            f"action_mode={self.action_mode!r}, control_freq={1 / self.control_dt:g} Hz)", twist_gain, 0.1,
+            0.5 / self.control_dt if twist_loop else 1e4)
         self.respiration_period = check_number("respiration_period", respiration_period, 1.0, 20.0)
         self.heart_period = check_number("heart_period", heart_period, 0.3, 3.0)
         self.rate_drift_std = check_number("rate_drift_std", rate_drift_std, 0.0, 0.3)
@@ -283,7 +294,12 @@ class BeatingHeartEnv(MujocoTaskEnv):
             arrhythmia=self.arrhythmia, motion_phases=check_choice("motion_phases", motion_phases, MOTION_PHASES),
             recording_true_phases=check_choice("recording_true_phases", recording_true_phases, TRUE_PHASES))
         self._bind()
-        self.layout = ObsLayout(OBS_BLOCKS + (PRIVILEGED_BLOCKS if self.privileged else ()))
+        self.obs_mode = check_choice("obs_mode", obs_mode, OBS_MODES)
+        blocks = OBS_BLOCKS if self.obs_mode == "full" else tuple(b for b in OBS_BLOCKS if b.name in RELATIVE_BLOCKS)
+        full = ObsLayout(OBS_BLOCKS).ranges()
+        self._obs_keep = None if self.obs_mode == "full" else np.concatenate(  # + the privileged blocks, if any
+            [np.arange(*full[b.name]) for b in blocks] + [np.arange(55)[max(v[1] for v in full.values()):]])
+        self.layout = ObsLayout(blocks + (PRIVILEGED_BLOCKS if self.privileged else ()))
         self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
         self.observation_space = self.layout.space()
         self._changed = False
@@ -341,7 +357,10 @@ class BeatingHeartEnv(MujocoTaskEnv):
         if self.action_mode == "acceleration":
             acc = a * self._acc_scale
         else:
-            acc = self.twist_gain * (a * self._vel_scale - self.physics.tool_twist())
+            target = a * self._vel_scale
+            if self.action_mode == "origin_twist":  # (omega, p_dot) -> the spatial twist (omega, p_dot - omega x p)
+                target[3:] -= np.cross(target[:3], self.physics.tool_pose()[1])
+            acc = self.twist_gain * (target - self.physics.tool_twist())
         self.physics.apply_spatial_acceleration(acc)
 
     def _after_physics(self) -> None:
@@ -421,6 +440,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
             tw, tw_dot = sig.twist(t)
             parts += [p_h, se3.quat_canonical(q_h), tw, tw_dot]
         obs = np.concatenate(parts).astype(np.float32)
+        if self._obs_keep is not None:
+            obs = obs[self._obs_keep[self._obs_keep < obs.size]]
         np.clip(obs, self.layout.low, self.layout.high, out=obs)
         return obs
 

@@ -1,0 +1,51 @@
+"""Agent configs may carry env kwargs (``env_kwargs``, ``eval_env_kwargs``): training uses them, runs record them,
+and evaluating a run (``surg-envs evaluate --policy sb3:DIR``, the benchmark) uses them unless overridden."""
+
+import json
+
+import pytest
+import yaml
+
+pytest.importorskip("stable_baselines3")
+
+from agents.train import evaluation_env_kwargs, train  # noqa: E402
+from agents.zoo_config import ConfigError, load_hyperparameters  # noqa: E402
+from surg_envs.app.cli import main  # noqa: E402
+
+ENV_ID = "SurgEnvs/BeatingHeart-v2"
+ENV_KW = {"obs_mode": "relative", "action_mode": "origin_twist", "horizon_s": 0.5, "offset_curriculum_episodes": 5}
+
+
+def _config(tmp_path, **extra):
+    path = tmp_path / "ppo.yml"
+    path.write_text(yaml.safe_dump({ENV_ID: {"n_timesteps": 256, "policy": "MlpPolicy", "normalize": True,
+                                             "n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1,
+                                             **extra}}))
+    return path
+
+
+def test_config_env_kwargs_train_record_and_evaluate(tmp_path, capsys):
+    cfg = _config(tmp_path, env_kwargs=ENV_KW, eval_env_kwargs={"offset_curriculum_episodes": 0})
+    out = tmp_path / "run"
+    info = train(ENV_ID, "ppo", config=str(cfg), out=str(out), env_kwargs={"horizon_s": 0.3}, progress=False,
+                 tensorboard=False)
+    expected = {**ENV_KW, "horizon_s": 0.3}  # the command line wins
+    assert info["env_kwargs"] == expected
+    assert yaml.safe_load((out / "config.yml").read_text())["env_kwargs"] == expected
+    run = json.loads((out / "run.json").read_text())
+    assert evaluation_env_kwargs(run) == {**expected, "offset_curriculum_episodes": 0}
+    # evaluation without --env-kwargs makes the env the run was trained on (16-element observation)
+    js = tmp_path / "e.json"
+    assert main(["evaluate", "--env", ENV_ID, "--policy", f"sb3:{out}", "--episodes", "1", "--quiet",
+                 "--json", str(js)]) == 0, capsys.readouterr().err
+    assert json.loads(js.read_text())["per_episode"][0]["metrics"]["episode_length"] == 30
+    # an explicit --env-kwargs still wins (here: the full observation, which the model refuses in one line)
+    assert main(["evaluate", "--env", ENV_ID, "--policy", f"sb3:{out}", "--episodes", "1", "--quiet",
+                 "--env-kwargs", json.dumps({"obs_mode": "full"})]) == 2
+    assert "expects observations of shape" in capsys.readouterr().err
+
+
+def test_config_env_kwargs_must_be_mappings(tmp_path):
+    for key in ("env_kwargs", "eval_env_kwargs"):
+        with pytest.raises(ConfigError, match=key):
+            load_hyperparameters("ppo", ENV_ID, _config(tmp_path, **{key: ["action_mode", "twist"]}))
