@@ -74,4 +74,7 @@ SurgEnvs/VesselClamping-v0:
 # Best measured at 200k steps (16 mm / 2.2 deg, not yet heart_feedback's 0.9 mm / 0.6 deg) adds, with
 # --env-kwargs: {"action_mode": "twist", "max_linear_velocity": 0.1, "max_angular_velocity": 1.0,
 #                "offset_curriculum_episodes": 15}
+# Round two (gamma 0.95, linear policy head, action_mode origin_twist, obs_mode relative, gSDE, larger
+# log_std_init: docs/results/rl/heart_v2_round2.yml) did not learn better at 30-55k steps; a row may carry
+# env_kwargs:/eval_env_kwargs: once a configuration that learns is found.
 SurgEnvs/BeatingHeart-v2: *beating_heart

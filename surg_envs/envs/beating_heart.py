@@ -110,6 +110,11 @@ class BeatingHeartEnv(MujocoTaskEnv):
 
     The two relative-error features are computed from the measured (noisy, delayed) heart pose, i.e. from the
     observation itself; they spare learned policies from differencing nearly equal absolute coordinates.
+    ``obs_mode="relative"`` keeps only ``tool_twist``, the two phases and the two relative errors (16 elements, in
+    that order, the privileged blocks appended if asked for): what a feedback law needs, without the absolute
+    poses, the constant ``delta``/``E`` and the raw ECG, for learning agents (README, "Learning the heart task").
+    The reference controllers need the full observation. Scales (for normalisation): relative errors of order
+    1e-3 m and 1e-2 rad at the reference controllers' operating point, tool twist up to ~1 rad/s and ~0.1 m/s.
 
     ## Rewards
     ``reward = -J`` of Eq. 12 as named terms ``position`` (``J_tran = 1/2 k_p |p - Delta r_z|^2``, ``k_p`` = 1e6
@@ -151,7 +156,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
     (0.02 m), ``desired_rotation_deg`` (E as a rotation about the normal, 0), ``reference_schedule``
     (``constant`` or ``fig4``: E turned 90 deg about the viewing axis at 7 s, Delta reduced to
     ``delta_after_fig4`` at 14 s), ``runaway_distance`` (0.05 m), ``initial_offset_m`` (0.004),
-    ``initial_offset_deg`` (8), ``offset_curriculum_episodes`` (0: none), ``reward_weights``, ``reward_form``
+    ``initial_offset_deg`` (8), ``offset_curriculum_episodes`` (0: none), ``obs_mode`` (``"full"``), ``reward_weights``, ``reward_form``
     (``"eq12"``; ``"log"`` in v2), ``privileged``, render options.
 
     Inputs from the real world (the class defaults are v0's; ``SurgEnvs/BeatingHeart-v1`` sets the second value):
