@@ -233,3 +233,32 @@ S1 (sac):
     gradient_steps: 1
     ent_coef: auto_0.1
     policy_kwargs: dict(net_arch=[64, 64])
+R5:
+  algo: ppo
+  seed: 0
+  env_kwargs:
+    action_mode: origin_twist
+    max_linear_velocity: 0.1
+    max_angular_velocity: 1.0
+    obs_mode: relative
+    respiration_scale: 0.2
+    cardiac_scale: 0.2
+    initial_offset_m: 0.001
+    initial_offset_deg: 2.0
+  hyperparameters:
+    n_timesteps: 200000
+    policy: MlpPolicy
+    normalize:
+      norm_obs: true
+      norm_reward: true
+      gamma: 0.95
+    n_envs: 4
+    n_steps: 512
+    batch_size: 256
+    n_epochs: 10
+    gamma: 0.95
+    gae_lambda: 0.9
+    learning_rate: 0.0003
+    ent_coef: 0.0
+    clip_range: 0.2
+    policy_kwargs: 'dict(log_std_init=-2.0, net_arch={''pi'': [], ''vf'': [128, 128]})'
