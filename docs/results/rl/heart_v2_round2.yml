@@ -262,3 +262,28 @@ R5:
     ent_coef: 0.0
     clip_range: 0.2
     policy_kwargs: 'dict(log_std_init=-2.0, net_arch={''pi'': [], ''vf'': [128, 128]})'
+RES (residual on duindam_sastry):
+  algo: ppo
+  seed: 0
+  env_kwargs: {}
+  residual:
+    policy: duindam_sastry
+    scale: 0.1
+  hyperparameters:
+    n_timesteps: 100000
+    policy: MlpPolicy
+    normalize:
+      norm_obs: true
+      norm_reward: true
+      gamma: 0.95
+    n_envs: 4
+    n_steps: 512
+    batch_size: 256
+    n_epochs: 10
+    gamma: 0.95
+    gae_lambda: 0.9
+    learning_rate: 0.0003
+    ent_coef: 0.0
+    clip_range: 0.2
+    policy_kwargs: 'dict(log_std_init=-1.0, net_arch={''pi'': [], ''vf'': [128, 128]})'
+  note: stopped at the 60k checkpoint, finished with --resume DIR --timesteps 60000
