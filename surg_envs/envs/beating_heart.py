@@ -302,8 +302,10 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self.obs_mode = check_choice("obs_mode", obs_mode, OBS_MODES)
         blocks = OBS_BLOCKS if self.obs_mode == "full" else tuple(b for b in OBS_BLOCKS if b.name in RELATIVE_BLOCKS)
         full = ObsLayout(OBS_BLOCKS).ranges()
+        n_base = max(stop for _, stop in full.values())
+        n_priv = sum(b.size for b in PRIVILEGED_BLOCKS) if self.privileged else 0
         self._obs_keep = None if self.obs_mode == "full" else np.concatenate(  # + the privileged blocks, if any
-            [np.arange(*full[b.name]) for b in blocks] + [np.arange(55)[max(v[1] for v in full.values()):]])
+            [np.arange(*full[b.name]) for b in blocks] + [np.arange(n_base, n_base + n_priv)])
         self.layout = ObsLayout(blocks + (PRIVILEGED_BLOCKS if self.privileged else ()))
         self.action_space = spaces.Box(-1.0, 1.0, (6,), dtype=np.float32)
         self.observation_space = self.layout.space()
@@ -446,7 +448,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
             parts += [p_h, se3.quat_canonical(q_h), tw, tw_dot]
         obs = np.concatenate(parts).astype(np.float32)
         if self._obs_keep is not None:
-            obs = obs[self._obs_keep[self._obs_keep < obs.size]]
+            obs = obs[self._obs_keep]
         np.clip(obs, self.layout.low, self.layout.high, out=obs)
         return obs
 
