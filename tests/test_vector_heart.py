@@ -224,6 +224,26 @@ def test_recorded_inputs_use_the_documented_fallback():
         BeatingHeartVectorEnv(2, **kw)
 
 
+@pytest.mark.parametrize("kw", [{"obs_mode": "relative"}, {"action_mode": "origin_twist"}])
+def test_unbatched_interfaces_use_the_fallback(kw):
+    """The learning-experiment interfaces the native env does not batch go to the fallback, matching the single env."""
+    kw = {**kw, "horizon_s": 0.3}
+    venv = gym.make_vec("SurgEnvs/BeatingHeart-v2", num_envs=2, vectorization_mode="vector_entry_point", **kw)
+    assert isinstance(venv.unwrapped, BeatingHeartSyncVectorEnv)
+    single = gym.make("SurgEnvs/BeatingHeart-v2", **kw)
+    assert venv.single_observation_space == single.observation_space
+    obs, _ = venv.reset(seed=5)
+    want, _ = single.reset(seed=6)
+    act = np.full((2, 6), 0.05)
+    for _ in range(10):
+        obs, *_ = venv.step(act)
+        want, *_ = single.step(act[1])
+    np.testing.assert_array_equal(obs[1], want)
+    venv.close()
+    with pytest.raises(ValueError, match="native BeatingHeart vector env takes obs_mode"):
+        BeatingHeartVectorEnv(2, **kw)
+
+
 def test_sb3_adapter_on_the_heart():
     pytest.importorskip("stable_baselines3")
     from agents.vec_adapter import make_native_vec_env
