@@ -128,3 +128,16 @@ def test_policy_params_hold_nothing_episode_specific():
         u = env.unwrapped
         for hidden in (u.arm.physics.depth, u.arm.physics.stiffness, *u.arm.base_position):
             assert f"{hidden:.6g}" not in flat
+
+
+@pytest.mark.parametrize("port", [0.0, (0.6, 0.0, 0.6), (1.5, 0.0, 0.3)])
+def test_unreachable_port_position_is_refused_at_make(port):
+    """A port the arm cannot reach for the drawn start poses: one line naming port_position (was an IK RuntimeError
+    at reset, or an episode ended by the first step)."""
+    with pytest.raises(ValueError, match=r"^port_position=.*out of the arm's reach") as e:
+        gym.make(V1, port_position=port)
+    assert "\n" not in str(e.value)
+    env = gym.make(V1, port_position=(0.6, 0.0, 0.3))  # reachable: resets and steps
+    env.reset(seed=0)
+    _, _, terminated, _, _ = env.step(np.zeros(env.action_space.shape))
+    assert not terminated

@@ -153,6 +153,8 @@ class TrocarArm:
         p.place(0.5 * sum(self.depth_range))
         p.update_jacobian()
         self._home_det = p.abs_det_jacobian
+        if self.port_position is not None and self.port_placement != "legacy":
+            self._check_port_reachable(model)
         self._q_low = p.joint_range[:, 0] + JOINT_LIMIT_MARGIN
         self._q_high = p.joint_range[:, 1] - JOINT_LIMIT_MARGIN
         self.true_ft = np.zeros(6)
@@ -203,6 +205,28 @@ class TrocarArm:
         self.prev_action = np.zeros(6)
         self.saturated = False
         self.measure()
+
+    def _check_port_reachable(self, model: mujoco.MjModel) -> None:
+        """A given ``port_position`` must let the arm reach every start pose a reset can draw: checked by the arm's
+        IK at the extreme depths and tilts, four azimuths; a one-line error naming it otherwise."""
+        p = self.physics
+        depths = self.depth_range if self.fixed_depth is None else (self.fixed_depth,)
+        tilts = (0.0, self.max_shaft_tilt) if self.fixed_tilt is None else (self.fixed_tilt,)
+        model.body_pos[self._base_bid] = p.incision_rest - self.port_position
+        try:
+            for depth in depths:
+                for tilt in tilts:
+                    for az in (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi):
+                        rot = se3.exp_so3(np.array([math.cos(az), math.sin(az), 0.0]) * tilt) @ HOME_TIP_ROTATION
+                        p.solve_arm_ik(p.incision_rest + depth * rot[:, 2], rot)
+        except RuntimeError:
+            raise ValueError(f"port_position={tuple(float(x) for x in self.port_position)} is out of the arm's reach "
+                             f"for depths {tuple(depths)} m and shaft tilts up to {math.degrees(max(tilts)):.0f} deg "
+                             f"(the default random ports lie about depth above tip_start_range, e.g. (0.6, 0.0, 0.3))"
+                             ) from None
+        finally:
+            model.body_pos[self._base_bid] = self._base_home
+            p.place(0.5 * sum(self.depth_range))
 
     def _draw_tip_rotation(self, rng: np.random.Generator) -> np.ndarray:
         """The tool frame F_c at the start: the home orientation (z_c straight down) tilted about a horizontal
