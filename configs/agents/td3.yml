@@ -5,13 +5,13 @@ SurgEnvs/TrocarTeleop-v0: &trocar_teleop
   normalize: true
   learning_starts: 1000
   buffer_size: 300000
-  batch_size: 256
+  batch_size: 512
   gamma: 0.99
   learning_rate: !!float 1e-3
   noise_type: 'normal'
   noise_std: 0.1
-  train_freq: 1
-  gradient_steps: 1
+  train_freq: 8
+  gradient_steps: 2
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 # v1 trains with the same hyperparameters
@@ -36,15 +36,15 @@ SurgEnvs/CleaningSuction-v0:
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   normalize: true
-  learning_starts: 2000
+  learning_starts: 1000
   buffer_size: 500000
   batch_size: 256
   gamma: 0.995
   learning_rate: !!float 1e-3
   noise_type: 'normal'
   noise_std: 0.1
-  train_freq: 1
-  gradient_steps: 1
+  train_freq: 8
+  gradient_steps: 2
   policy_kwargs: "dict(net_arch=[256, 256])"
 
 # v1 changes how recordings and ECGs are read, not the default task: the same hyperparameters
@@ -55,15 +55,15 @@ SurgEnvs/VesselClamping-v0:
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   normalize: true
-  learning_starts: 2000
+  learning_starts: 1000
   buffer_size: 500000
   batch_size: 256
   gamma: 0.995
   learning_rate: !!float 1e-3
   noise_type: 'normal'
   noise_std: 0.1
-  train_freq: 1
-  gradient_steps: 1
+  train_freq: 8
+  gradient_steps: 2
   policy_kwargs: "dict(net_arch=[128, 128])"
 
 # v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task"
