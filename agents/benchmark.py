@@ -95,7 +95,9 @@ def run_benchmark(envs, algos, *, seeds: int = 5, budget: str = "small", out_dir
     log = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
     runner = make_executor(executor, log, address)  # a bad executor or unreachable address fails before any work
     os.makedirs(out_dir, exist_ok=True)
-    results = {"created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "budget": budget,
+    # --timesteps replaces the budget: the record says so rather than naming a budget that was not used
+    results = {"created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+               "budget": budget if timesteps is None else f"{timesteps:,} steps (--timesteps)",
                "seeds": seeds, "episodes": episodes, "versions": package_versions(), "machine": machine_info(),
                "envs": {}}
     for env_id in envs:

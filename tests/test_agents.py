@@ -177,4 +177,6 @@ def test_benchmark_writes_table_json_and_curves(tmp_path, capsys):
     assert len(ppo["runs"]) == 1 and ppo["runs"][0]["timesteps"] >= 512
     assert ppo["aggregate"]["episode_return"]["n"] == 1 and "max_lateral_force_N" in ppo["aggregate"]
     assert "ppo (1 seeds)" in (out / "results.md").read_text()
+    assert data["budget"] == "512 steps (--timesteps)"  # not "small": --timesteps replaced the budget
+    assert "budget `512 steps (--timesteps)`" in (out / "results.md").read_text()
     assert (out / f"curve_{ENV_ID.split('/')[-1]}.png").stat().st_size > 1000
