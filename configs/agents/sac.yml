@@ -1,4 +1,6 @@
-# SAC hyperparameters per env, rl-baselines3-zoo format (see ppo.yml).
+# SAC hyperparameters per env, rl-baselines3-zoo format (see ppo.yml). Trocar, clamping and suction rows:
+# train_freq 8 / gradient_steps 2, one update of 2 gradient steps every 8 env steps (4x fewer gradient steps than
+# SB3's default 1 / 1).
 SurgEnvs/TrocarTeleop-v0: &trocar_teleop
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
@@ -11,6 +13,9 @@ SurgEnvs/TrocarTeleop-v0: &trocar_teleop
   learning_rate: !!float 3e-4
   train_freq: 8
   gradient_steps: 2
+  # entropy coefficient learnt from 0.01 instead of SB3's 1.0: with rewards of order one per step a start at 1.0
+  # keeps the policy near-random for the whole small budget (measured: README "Off-policy update schedules")
+  ent_coef: 'auto_0.01'
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 # v1 trains with the same hyperparameters

@@ -1,4 +1,5 @@
-# TD3 hyperparameters per env, rl-baselines3-zoo format (see ppo.yml).
+# TD3 hyperparameters per env, rl-baselines3-zoo format (see ppo.yml). Trocar, clamping and suction rows:
+# train_freq 8 / gradient_steps 2 as in sac.yml.
 SurgEnvs/TrocarTeleop-v0: &trocar_teleop
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
