@@ -1,6 +1,8 @@
 # Training budgets (env steps) for `surg-envs benchmark --budget small|full`.
 # small: sized for a 2-core CPU without GPU, about 10 minutes per env-algo-seed run or less
-#        (PPO ~1,000-1,300 env steps/s here, SAC and TD3 ~60-70 with one gradient step per env step);
+#        (PPO ~1,000-1,300 env steps/s here; SAC and TD3 ~60-70 with one gradient step per env step, and 4x fewer
+#        gradient steps with the trocar/clamping/suction rows' train_freq 8 / gradient_steps 2);
+#        VesselClamping and CleaningSuction episodes are 15,000 steps, so their PPO budgets are 13-20 episodes
 # full: the n_timesteps of configs/agents/<algo>.yml.
 small:
   SurgEnvs/TrocarTeleop-v0: {ppo: 400000, sac: 30000, td3: 30000}
