@@ -301,8 +301,10 @@ def cmd_train(args) -> int:
         return 0
     extra = ""
     if info["timesteps_done"] != info["target_timesteps"]:
-        extra = (f" (target {info['target_timesteps']:,}: {info['algo']} trains whole rollouts of n_steps x n_envs "
-                 f"steps, so it stops at the first rollout boundary past the target)")
+        unit = ("whole rollouts of n_steps x n_envs steps" if info["algo"] in ("ppo", "a2c", "recurrentppo")
+                else "in blocks of train_freq x n_envs steps")
+        extra = (f" (target {info['target_timesteps']:,}: {info['algo']} collects {unit}, so it stops at the first "
+                 f"boundary past the target)")
     print(f"trained {info['algo']} on {info['env_id']} for {info['timesteps_done']:,} steps{extra} in "
           f"{info['wall_time_s']:.1f} s ({info.get('steps_per_s', 0.0):,.0f} steps/s) on {info.get('device', 'cpu')}: "
           f"{info['run_dir']}")
