@@ -418,7 +418,8 @@ class VesselClampingEnv(MujocoTaskEnv):
         visible = np.array([spot.visible[0], spot.visible[1], bool(led_in[0]) and not self._led_occluded])
         if self.spot_dropout_prob > 0.0:
             visible &= self.np_random.random(3) >= self.spot_dropout_prob
-        points = np.vstack([np.nan_to_num(spot.uv), np.nan_to_num(led_uv)])
+        points = np.concatenate((spot.uv, led_uv))
+        points[np.isnan(points)] = 0.0  # no image (uv is never infinite)
         self._reading = self.tracker.measure(points, visible, self.np_random)
         self._spot = spot
         if spot.hit.all() and spot.in_image.all() and led_in[0]:

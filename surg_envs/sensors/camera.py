@@ -12,6 +12,7 @@ pickled or deep-copied and rebuilt lazily.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import mujoco
@@ -20,18 +21,32 @@ import numpy as np
 from surg_envs.geometry import camera as cam_geom
 
 N_GROUPS = 6  # mjNGROUP
+_FEW = 8  # Camera.project works on Python floats up to this many points, with NumPy above
+
+
+_MASKS: dict[tuple[int, ...], np.ndarray] = {}  # validated masks by groups: per-step callers do not rebuild them
 
 
 def _group_mask(groups: Sequence[int] | None, name: str) -> np.ndarray | None:
+    """The ``(6,)`` uint8 group mask of ``groups`` (None: None), read-only and shared between callers."""
     if groups is None:
         return None
+    key = tuple(groups) if isinstance(groups, (tuple, list)) else None
+    if key is not None and all(type(g) is int for g in key):  # bool and NumPy integers take the checked path
+        mask = _MASKS.get(key)
+        if mask is not None:
+            return mask
+    else:
+        key = None
     mask = np.zeros(N_GROUPS, dtype=np.uint8)
     for g in groups:
         if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or not 0 <= int(g) < N_GROUPS:
             raise ValueError(f"{name} must hold group numbers in [0, {N_GROUPS - 1}], got {list(groups)!r}")
         mask[int(g)] = 1
+    mask.flags.writeable = False
+    if key is not None:
+        _MASKS[key] = mask
     return mask
-
 
 
 def headless_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
@@ -70,6 +85,8 @@ class Camera:
         model.vis.global_.offheight = max(self.height, int(model.vis.global_.offheight))
         self._renderer: mujoco.Renderer | None = None
         self._option = mujoco.MjvOption()
+        self._K_cache: tuple[float, np.ndarray] | None = None
+        self._gid = np.zeros(1, dtype=np.int32)
 
     # ------------------------------------------------------------- geometry
     @property
@@ -80,7 +97,17 @@ class Camera:
     @property
     def K(self) -> np.ndarray:
         """3x3 intrinsic matrix at this camera's image size (:func:`surg_envs.geometry.camera.intrinsics`)."""
-        return cam_geom.intrinsics(self.fovy, self.width, self.height)
+        return self._intrinsics().copy()
+
+    def _intrinsics(self) -> np.ndarray:
+        """:attr:`K`, computed again only when the model's fovy changed (read-only; :attr:`K` hands out copies)."""
+        fovy = float(self.model.cam_fovy[self.cam_id])
+        cache = self._K_cache
+        if cache is None or cache[0] != fovy:
+            K = cam_geom.intrinsics(fovy, self.width, self.height)
+            K.flags.writeable = False
+            self._K_cache = cache = (fovy, K)
+        return cache[1]
 
     def pose(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """``(position (3,), rotation (3, 3))`` of the camera frame in the world (columns = camera x, y, z)."""
@@ -88,10 +115,37 @@ class Camera:
 
     def project(self, data: mujoco.MjData, points, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Pixels ``(N, 2)`` of world points ``(N, 3)`` and a mask ``(N,)``: in front of the camera and inside the
-        image. ``K`` defaults to :attr:`K`. Points without an image get NaN."""
-        uv, in_front = cam_geom.project(points, data.cam_xpos[self.cam_id], data.cam_xmat[self.cam_id],
-                                        self.K if K is None else K)
-        return uv, in_front & cam_geom.in_image(uv, self.width, self.height)
+        image. ``K`` defaults to :attr:`K`. Points without an image get NaN.
+
+        The pinhole model of :func:`surg_envs.geometry.camera.project` and :func:`~surg_envs.geometry.camera.in_image`;
+        a few points (the per-step case: laser spots, an LED) are projected on Python floats, which is several
+        times cheaper than NumPy calls on 3-vectors (the same arithmetic, up to the rounding of the dot products)."""
+        K = self._intrinsics() if K is None else np.asarray(K, dtype=float)
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2:
+            pts = np.atleast_2d(pts)
+        cam_pos, cam_xmat = data.cam_xpos[self.cam_id], data.cam_xmat[self.cam_id]
+        if not 0 < len(pts) <= _FEW:
+            uv, in_front = cam_geom.project(pts, cam_pos, cam_xmat, K)
+            return uv, in_front & cam_geom.in_image(uv, self.width, self.height)
+        cx, cy, cz = cam_pos.tolist()
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = cam_xmat.tolist()
+        (k00, k01, k02), (_, k11, k12), _ = K.tolist()
+        near, w, h = cam_geom.DEFAULT_NEAR, self.width, self.height
+        uv, ok = [], []
+        for px, py, pz in pts.tolist():
+            dx, dy, dz = px - cx, py - cy, pz - cz
+            depth = -(dx * r02 + dy * r12 + dz * r22)  # camera frame: x right, y up, looking along -z
+            if depth > near:  # False for NaN
+                x = dx * r00 + dy * r10 + dz * r20
+                y = -(dx * r01 + dy * r11 + dz * r21)  # image v points down
+                u, v = k00 * x / depth + k01 * y / depth + k02, k11 * y / depth + k12
+                uv.append((u, v))
+                ok.append(0.0 <= u < w and 0.0 <= v < h)  # False for NaN; inf cannot pass either
+            else:
+                uv.append((math.nan, math.nan))
+                ok.append(False)
+        return np.array(uv), np.array(ok)
 
     def unoccluded(self, data: mujoco.MjData, points, geomgroups: Sequence[int] | None = None,
                    bodyexclude: int = -1, tolerance: float = 1e-3) -> np.ndarray:
@@ -99,17 +153,22 @@ class Camera:
         each world point closer than ``distance - tolerance`` (m); geoms of body ``bodyexclude`` are ignored."""
         mask = _group_mask(geomgroups, "geomgroups")
         origin = data.cam_xpos[self.cam_id].copy()
-        pts = np.atleast_2d(np.asarray(points, dtype=float))
-        out = np.ones(len(pts), dtype=bool)
-        gid = np.zeros(1, dtype=np.int32)
-        for i, p in enumerate(pts):
-            delta = p - origin
-            dist = float(np.linalg.norm(delta))
+        cx, cy, cz = origin.tolist()
+        pts = np.asarray(points, dtype=float)
+        if pts.ndim != 2:
+            pts = np.atleast_2d(pts)
+        out = []
+        gid, model, bodyexclude = self._gid, self.model, int(bodyexclude)
+        for px, py, pz in pts.tolist():
+            dx, dy, dz = px - cx, py - cy, pz - cz
+            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
             if dist < 1e-9:
+                out.append(True)
                 continue
-            hit = mujoco.mj_ray(self.model, data, origin, delta / dist, mask, 1, int(bodyexclude), gid)
-            out[i] = not (0.0 <= hit < dist - tolerance)
-        return out
+            hit = mujoco.mj_ray(model, data, origin, np.array((dx / dist, dy / dist, dz / dist)), mask, 1,
+                                bodyexclude, gid)
+            out.append(not (0.0 <= hit < dist - tolerance))
+        return np.array(out, dtype=bool)
 
     # -------------------------------------------------------------- images
     def _ensure_renderer(self) -> mujoco.Renderer:
@@ -149,3 +208,5 @@ class Camera:
     def __setstate__(self, state):
         self.__dict__.update(state)
         self._option = mujoco.MjvOption()
+        self._K_cache = None
+        self._gid = np.zeros(1, dtype=np.int32)

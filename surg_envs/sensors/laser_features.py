@@ -120,6 +120,12 @@ def wrap_angle(angle):
     return np.where(wrapped == -np.pi, np.pi, wrapped)
 
 
+def _wrap(angle: float) -> float:
+    """:func:`wrap_angle` of one float (Python's ``%`` is NumPy's ``mod`` for floats: fmod, then the divisor's sign)."""
+    wrapped = (angle + math.pi) % (2.0 * math.pi) - math.pi
+    return math.pi if wrapped == -math.pi else wrapped
+
+
 def spot_centre(p1, p2) -> np.ndarray:
     """``p_c = (p1 + p2) / 2`` (Eq. 6), the image point ``(u_c, v_c)``."""
     return 0.5 * (np.asarray(p1, dtype=float) + np.asarray(p2, dtype=float))
@@ -144,14 +150,25 @@ def image_features(p1, p2, p3) -> np.ndarray:
 
     No checks: the spots must be distinct and finite (see :class:`LaserFeatureTracker` for the guarded version).
     """
-    u_c, v_c = spot_centre(p1, p2)
-    return np.array([u_c, v_c, led_line_distance(p1, p2, p3), spot_angle(p1, p2)])
+    (u1, v1), (u2, v2), (u3, v3) = (np.asarray(p, dtype=float).reshape(2).tolist() for p in (p1, p2, p3))
+    return np.array(_features(u1, v1, u2, v2, u3, v3))
+
+
+def _features(u1: float, v1: float, u2: float, v2: float, u3: float, v3: float) -> tuple[float, float, float, float]:
+    """Eq. 6 on Python floats: the arithmetic of :func:`spot_centre`, :func:`led_line_distance` and
+    :func:`spot_angle` (the per-step path; NumPy calls on 2-vectors cost more than the arithmetic)."""
+    du, dv = u2 - u1, v2 - v1  # p2 - p1
+    alpha = abs(du * (v3 - v1) - dv * (u3 - u1)) / math.hypot(du, dv)
+    return 0.5 * (u1 + u2), 0.5 * (v1 + v2), alpha, math.atan2(dv, du)
 
 
 def feature_error(s_target, s) -> np.ndarray:
     """``s* - s`` with the phi component wrapped to (-pi, pi] (so servoing takes the short way round)."""
     err = np.asarray(s_target, dtype=float) - np.asarray(s, dtype=float)
-    err[..., PHI] = wrap_angle(err[..., PHI])
+    if err.ndim == 1:
+        err[PHI] = _wrap(float(err[PHI]))
+    else:
+        err[..., PHI] = wrap_angle(err[..., PHI])
     return err
 
 
@@ -211,11 +228,8 @@ class LaserFeatureTracker:
     def _visible(self, points: np.ndarray, visible) -> np.ndarray:
         mask = np.asarray(visible, dtype=bool).reshape(3) & np.all(np.isfinite(points), axis=1)
         if self.width is not None:
-            with np.errstate(invalid="ignore"):
-                inside = (
-                    (points[:, 0] >= 0) & (points[:, 0] < self.width) & (points[:, 1] >= 0) & (points[:, 1] < self.height)
-                )
-            mask &= inside
+            u, v = points[:, 0], points[:, 1]  # NaN compares False (no floating-point warning)
+            mask &= (u >= 0) & (u < self.width) & (v >= 0) & (v < self.height)
         return mask
 
     def _add_noise(self, points: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
@@ -226,21 +240,37 @@ class LaserFeatureTracker:
         return points + rng.normal(0.0, self.pixel_noise_std, size=points.shape)
 
     def measure(self, points, visible=(True, True, True), rng: np.random.Generator | None = None) -> FeatureReading:
-        """Features from marker images ``points`` (3, 2) = (p1, p2, p3) and their ``visible`` flags (3,)."""
-        points = np.array(points, dtype=float).reshape(3, 2)
-        vis = self._visible(points, visible)
-        points = np.where(vis[:, None], points, 0.0)
-        noisy = np.where(vis[:, None], self._add_noise(points, rng), 0.0)
-        valid = np.zeros(4, dtype=bool)
-        s = np.zeros(4)
-        if vis[0] and vis[1] and np.linalg.norm(noisy[1] - noisy[0]) >= self.min_separation_px:
-            s[[U_C, V_C]] = spot_centre(noisy[0], noisy[1])
-            s[PHI] = spot_angle(noisy[0], noisy[1])
-            valid[[U_C, V_C, PHI]] = True
-            if vis[2]:
-                s[ALPHA] = led_line_distance(noisy[0], noisy[1], noisy[2])
-                valid[ALPHA] = True
-        held = self._last if self.hold == "last" else np.zeros(4)
-        s = np.where(valid, s, held)
+        """Features from marker images ``points`` (3, 2) = (p1, p2, p3) and their ``visible`` flags (3,).
+
+        Runs every control step, so on Python floats: the checks of :meth:`_visible`, the noise of
+        :meth:`_add_noise` (the same draw) and Eq. 6 by :func:`_features`."""
+        rows = np.array(points, dtype=float).reshape(3, 2).tolist()
+        flags = np.asarray(visible, dtype=bool).reshape(3).tolist()
+        w, h = self.width, self.height
+        vis = []
+        for (u, v), flag in zip(rows, flags):
+            ok = flag and math.isfinite(u) and math.isfinite(v)
+            vis.append(ok and (w is None or (0 <= u < w and 0 <= v < h)))
+        if self.pixel_noise_std != 0.0:
+            if rng is None:
+                raise ValueError("rng (np.random.Generator) is required when pixel_noise_std > 0")
+            noise = rng.normal(0.0, self.pixel_noise_std, size=(3, 2)).tolist()
+            noisy = [(u + nu, v + nv) if ok else (0.0, 0.0) for (u, v), (nu, nv), ok in zip(rows, noise, vis)]
+        else:
+            noisy = [(u, v) if ok else (0.0, 0.0) for (u, v), ok in zip(rows, vis)]
+        s = list(self._last.tolist()) if self.hold == "last" else [0.0] * 4
+        valid = [False] * 4
+        if vis[0] and vis[1]:
+            (u1, v1), (u2, v2), (u3, v3) = noisy
+            du, dv = u2 - u1, v2 - v1
+            if math.sqrt(du * du + dv * dv) >= self.min_separation_px:
+                u_c, v_c, alpha, phi = _features(u1, v1, u2, v2, u3, v3) if vis[2] else \
+                    (0.5 * (u1 + u2), 0.5 * (v1 + v2), 0.0, math.atan2(dv, du))
+                s[U_C], s[V_C], s[PHI] = u_c, v_c, phi
+                valid[U_C] = valid[V_C] = valid[PHI] = True
+                if vis[2]:
+                    s[ALPHA] = alpha
+                    valid[ALPHA] = True
+        s = np.array(s)
         self._last = s.copy()
-        return FeatureReading(s=s, valid=valid, points=noisy, visible=vis)
+        return FeatureReading(s=s, valid=np.array(valid), points=np.array(noisy), visible=np.array(vis))

@@ -91,19 +91,18 @@ class LaserSpots:
 
     def cast(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(points, hit, distance, geom)`` of the beams from the current site poses (no markers, no camera)."""
-        points = np.empty((self.n, 3))
+        ids = self.emitter_ids
+        points = data.site_xpos[ids]  # a copy (fancy indexing): the emitter origins
+        directions = data.site_xmat[ids][:, 2::3].copy()  # each site's +z axis (third column of its xmat)
         dist = np.full(self.n, -1.0)
         geom = np.full(self.n, -1, dtype=int)
-        for k, sid in enumerate(self.emitter_ids):
-            origin = data.site_xpos[sid].copy()
-            xmat = data.site_xmat[sid]
-            direction = np.array([xmat[2], xmat[5], xmat[8]])
-            d = mujoco.mj_ray(self.model, data, origin, direction, self.ray_mask, 1, -1, self._gid)
-            if 0.0 <= d <= self.max_range:
-                dist[k], geom[k] = d, int(self._gid[0])
+        model, mask, gid, max_range = self.model, self.ray_mask, self._gid, self.max_range
+        for k in range(self.n):
+            origin, direction = points[k], directions[k]
+            d = mujoco.mj_ray(model, data, origin, direction, mask, 1, -1, gid)
+            if 0.0 <= d <= max_range:
+                dist[k], geom[k] = d, int(gid[0])
                 points[k] = origin + d * direction
-            else:
-                points[k] = origin
         return points, dist >= 0.0, dist, geom
 
     def update(self, data: mujoco.MjData) -> SpotReading:
@@ -111,13 +110,10 @@ class LaserSpots:
         camera, project them and test their line of sight."""
         points, hit, dist, geom = self.cast(data)
         if self.marker_sids is not None:
-            for k in range(self.n):
-                pos = points[k] if hit[k] else PARK
-                data.mocap_pos[self.marker_mocap[k]] = pos
-                # the marker is drawn from site_xpos: update it now rather than at the next mj_kinematics
-                data.site_xpos[self.marker_sids[k]] = pos
-        uv = np.full((self.n, 2), np.nan)
-        in_image = np.zeros(self.n, dtype=bool)
+            pos = np.where(hit[:, None], points, PARK)
+            data.mocap_pos[self.marker_mocap] = pos
+            # the markers are drawn from site_xpos: update it now rather than at the next mj_kinematics
+            data.site_xpos[self.marker_sids] = pos
         occluded = np.zeros(self.n, dtype=bool)
         if self.camera is not None:
             uv, in_image = self.camera.project(data, points)
@@ -127,5 +123,8 @@ class LaserSpots:
                 clear = self.camera.unoccluded(data, points[check], self.occluder_groups,
                                                tolerance=self.occlusion_tolerance)
                 occluded[check] = ~clear
+        else:
+            uv = np.full((self.n, 2), np.nan)
+            in_image = np.zeros(self.n, dtype=bool)
         visible = in_image & ~occluded
         return SpotReading(points, hit, dist, geom, uv, in_image, occluded, visible)
