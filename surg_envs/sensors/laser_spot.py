@@ -91,40 +91,48 @@ class LaserSpots:
 
     def cast(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(points, hit, distance, geom)`` of the beams from the current site poses (no markers, no camera)."""
+        points, hit, dist, geom = self._cast(data)
+        return np.array(points), np.array(hit), np.array(dist), np.array(geom, dtype=int)
+
+    def _cast(self, data: mujoco.MjData) -> tuple[list, list, list, list]:
+        """:meth:`cast` as lists (the per-step path: a beam or two do not pay for NumPy calls)."""
         ids = self.emitter_ids
-        points = data.site_xpos[ids]  # a copy (fancy indexing): the emitter origins
+        origins = data.site_xpos[ids]  # (n, 3) copies (fancy indexing)
         directions = data.site_xmat[ids][:, 2::3].copy()  # each site's +z axis (third column of its xmat)
-        dist = np.full(self.n, -1.0)
-        geom = np.full(self.n, -1, dtype=int)
         model, mask, gid, max_range = self.model, self.ray_mask, self._gid, self.max_range
+        points, hit, dist, geom = origins.tolist(), [False] * self.n, [-1.0] * self.n, [-1] * self.n
         for k in range(self.n):
-            origin, direction = points[k], directions[k]
-            d = mujoco.mj_ray(model, data, origin, direction, mask, 1, -1, gid)
+            d = mujoco.mj_ray(model, data, origins[k], directions[k], mask, 1, -1, gid)
             if 0.0 <= d <= max_range:
-                dist[k], geom[k] = d, int(gid[0])
-                points[k] = origin + d * direction
-        return points, dist >= 0.0, dist, geom
+                (x, y, z), (dx, dy, dz) = points[k], directions[k].tolist()
+                points[k] = [x + d * dx, y + d * dy, z + d * dz]
+                hit[k], dist[k], geom[k] = True, d, int(gid[0])
+        return points, hit, dist, geom
 
     def update(self, data: mujoco.MjData) -> SpotReading:
         """Cast every beam, move the markers to the spots (parked out of view where nothing was hit) and, with a
         camera, project them and test their line of sight."""
-        points, hit, dist, geom = self.cast(data)
+        point_list, hit, dist, geom = self._cast(data)
+        points = np.array(point_list)
         if self.marker_sids is not None:
-            pos = np.where(hit[:, None], points, PARK)
+            park = PARK.tolist()
+            pos = [p if h else park for p, h in zip(point_list, hit)]
             data.mocap_pos[self.marker_mocap] = pos
             # the markers are drawn from site_xpos: update it now rather than at the next mj_kinematics
             data.site_xpos[self.marker_sids] = pos
-        occluded = np.zeros(self.n, dtype=bool)
+        occluded = [False] * self.n
         if self.camera is not None:
             uv, in_image = self.camera.project(data, points)
-            in_image &= hit
-            check = np.flatnonzero(in_image)
-            if check.size:
-                clear = self.camera.unoccluded(data, points[check], self.occluder_groups,
+            in_image = [f and h for f, h in zip(in_image.tolist(), hit)]
+            check = [k for k in range(self.n) if in_image[k]]
+            if check:
+                clear = self.camera.unoccluded(data, [point_list[k] for k in check], self.occluder_groups,
                                                tolerance=self.occlusion_tolerance)
-                occluded[check] = ~clear
+                for k, c in zip(check, clear.tolist()):
+                    occluded[k] = not c
         else:
             uv = np.full((self.n, 2), np.nan)
-            in_image = np.zeros(self.n, dtype=bool)
-        visible = in_image & ~occluded
-        return SpotReading(points, hit, dist, geom, uv, in_image, occluded, visible)
+            in_image = [False] * self.n
+        visible = [f and not o for f, o in zip(in_image, occluded)]
+        return SpotReading(points, np.array(hit), np.array(dist), np.array(geom, dtype=int), uv,
+                           np.array(in_image), np.array(occluded), np.array(visible))
