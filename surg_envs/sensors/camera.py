@@ -174,6 +174,9 @@ class Camera:
     def _ensure_renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
             self._renderer = headless_renderer(self.model, self.width, self.height)
+            # an endoscope inside the body never sees the sky: no skybox and no horizon haze to draw
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_HAZE] = False
         return self._renderer
 
     def image(self, data: mujoco.MjData, sitegroups: Sequence[int] | None = None) -> np.ndarray:
@@ -187,7 +190,7 @@ class Camera:
         if self._geomgroups is not None:
             opt.geomgroup[:] = self._geomgroups
         renderer.update_scene(data, camera=self.cam_id, scene_option=opt)
-        return renderer.render().copy()
+        return renderer.render()  # a new array per call (mujoco.Renderer.render without ``out``)
 
     def close(self) -> None:
         if self._renderer is not None:
