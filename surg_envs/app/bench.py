@@ -35,17 +35,23 @@ def _repeat(fn: Callable[[], float], repeats: int) -> dict[str, float]:
     return _stats([fn() for _ in range(repeats)])
 
 
-def env_step_rate(env, n: int, seed: int = 0) -> float:
-    """Steps per second with random actions (sampled up front), resets included when episodes end."""
+def env_step_rates(env, n: int, seed: int = 0) -> tuple[float, float]:
+    """``(steps per wall-clock second, steps per CPU second of this process)`` with random actions (sampled up
+    front), resets included when episodes end. On a shared machine the CPU figure is the steadier of the two."""
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(min(n, 1000))]
     env.reset(seed=seed)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for i in range(n):
         _, _, term, trunc, _ = env.step(actions[i % len(actions)])
         if term or trunc:
             env.reset()
-    return n / (time.perf_counter() - t0)
+    return n / (time.perf_counter() - t0), n / max(time.process_time() - c0, 1e-9)
+
+
+def env_step_rate(env, n: int, seed: int = 0) -> float:
+    """Steps per second with random actions (sampled up front), resets included when episodes end."""
+    return env_step_rates(env, n, seed)[0]
 
 
 def reset_time_ms(env, n: int) -> float:
@@ -55,9 +61,9 @@ def reset_time_ms(env, n: int) -> float:
     return (time.perf_counter() - t0) / n * 1e3
 
 
-def raw_physics_rate(env, n: int) -> float:
-    """Control steps per second of the env's own MuJoCo model, stepped the same number of physics steps per control
-    step with no Python env logic (the bound the env's Python side is measured against)."""
+def raw_physics_rates(env, n: int) -> tuple[float, float]:
+    """``(wall, CPU)`` control steps per second of the env's own MuJoCo model, stepped the same number of physics
+    steps per control step with no Python env logic (the bound the env's Python side is measured against)."""
     u = env.unwrapped
     env.reset(seed=0)
     model = u.model
@@ -65,10 +71,49 @@ def raw_physics_rate(env, n: int) -> float:
     data.qpos[:], data.qvel[:], data.act[:] = u.data.qpos, u.data.qvel, u.data.act
     mujoco.mj_forward(model, data)
     nstep = u.n_substeps
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n):
         mujoco.mj_step(model, data, nstep=nstep)
-    return n / (time.perf_counter() - t0)
+    return n / (time.perf_counter() - t0), n / max(time.process_time() - c0, 1e-9)
+
+
+def raw_physics_rate(env, n: int) -> float:
+    """Control steps per second of the env's own MuJoCo model, stepped the same number of physics steps per control
+    step with no Python env logic (the bound the env's Python side is measured against)."""
+    return raw_physics_rates(env, n)[0]
+
+
+def physics_share(env, n: int, seed: int = 0) -> float:
+    """Fraction of the wall time of ``env.step`` (random actions, resets excluded) spent in the env's MuJoCo
+    physics (``_step_physics``: ``mj_step`` over one control period and its warning check)."""
+    u = env.unwrapped
+    spent = [0.0]
+    original = u._step_physics
+
+    def timed(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            spent[0] += time.perf_counter() - t0
+
+    env.action_space.seed(seed)
+    actions = [env.action_space.sample() for _ in range(min(n, 1000))]
+    env.reset(seed=seed)
+    u._step_physics = timed
+    total = 0.0
+    try:
+        for i in range(n):
+            t0 = time.perf_counter()
+            _, _, term, trunc, _ = env.step(actions[i % len(actions)])
+            total += time.perf_counter() - t0
+            if term or trunc:
+                del u._step_physics  # resets (and their settling physics) are not timed
+                env.reset()
+                u._step_physics = timed
+    finally:
+        del u._step_physics
+    return spent[0] / total
 
 
 def vector_rate(env_id: str, workers: int, kind: str, n: int) -> float:
@@ -149,16 +194,48 @@ def render_fps(env_id: str, width: int, height: int, n: int) -> float | None:
     return fps
 
 
+def pixels_env(env_id: str, width: int, height: int):
+    """The env with image observations of ``width x height`` (``obs_mode="pixels"`` with ``image_size`` or
+    ``obs_width``/``obs_height``, whichever the env takes), or None for an env without them."""
+    for size in ({"image_size": (width, height)}, {"obs_width": width, "obs_height": height}):
+        try:
+            return gym.make(env_id, obs_mode="pixels", **size)
+        except TypeError:
+            continue
+    return None
+
+
 def pixels_obs_rate(env_id: str, width: int, height: int, n: int) -> float | None:
     """Env steps per second with image observations (``obs_mode="pixels"``, ``image_size``), for envs that have
     them (None for the others): every step renders the observation image."""
-    try:
-        env = gym.make(env_id, obs_mode="pixels", image_size=(width, height))
-    except TypeError:
+    env = pixels_env(env_id, width, height)
+    if env is None:
         return None
     rate = env_step_rate(env, n)
     env.close()
     return rate
+
+
+def pixels_obs_fps(env_id: str, width: int, height: int, n: int) -> tuple[float, float] | None:
+    """``(per wall-clock second, per CPU second of this process, the GL driver's threads included)``: image
+    observations at ``width x height`` with no physics in between, the env's observation (the endoscope image
+    rendered offscreen, plus its state vector) built ``n`` times from one state after a few random steps. None
+    for an env without image observations."""
+    env = pixels_env(env_id, width, height)
+    if env is None:
+        return None
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    build = env.unwrapped._observation
+    build()
+    t0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(n):
+        build()
+    fps = n / (time.perf_counter() - t0), n / max(time.process_time() - c0, 1e-9)
+    env.close()
+    return fps
 
 
 def policy_act_us(env_id: str, n: int) -> dict[str, dict[str, float]]:
@@ -298,9 +375,10 @@ def readable(value) -> str:
     return str(value)
 
 
-def run(quick: bool = False, envs: list[str] | None = None, progress: bool = True) -> dict:
-    n = 300 if quick else 20000
-    repeats = 1 if quick else 3
+def run(quick: bool = False, envs: list[str] | None = None, progress: bool = True, steps: int | None = None,
+        repeats: int | None = None) -> dict:
+    n = steps or (300 if quick else 20000)
+    repeats = repeats or (1 if quick else 3)
     log = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda msg: None)
     results = {"quick": quick, "steps_per_repeat": n, "repeats": repeats, "versions": package_versions(),
                "machine": machine_info(), "targets": TARGETS, "envs": {}}
@@ -320,11 +398,17 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
         env = gym.make(env_id)
         u = env.unwrapped
         r: dict = {"control_dt": u.control_dt, "n_substeps": u.n_substeps}
-        r["steps_per_s"] = _repeat(lambda: env_step_rate(env, n), repeats)
+        rates = [env_step_rates(env, n) for _ in range(repeats)]
+        r["steps_per_s"] = _stats([w for w, _ in rates])
+        r["steps_per_cpu_s"] = _stats([c for _, c in rates])
         r["sim_s_per_wall_s"] = {k: v * u.control_dt for k, v in r["steps_per_s"].items()}
         r["reset_ms"] = _repeat(lambda: reset_time_ms(env, 5 if quick else 50), repeats)
-        r["raw_physics_steps_per_s"] = _repeat(lambda: raw_physics_rate(env, n), repeats)
+        raw = [raw_physics_rates(env, n) for _ in range(repeats)]
+        r["raw_physics_steps_per_s"] = _stats([w for w, _ in raw])
+        r["raw_physics_steps_per_cpu_s"] = _stats([c for _, c in raw])
         r["overhead_factor"] = r["raw_physics_steps_per_s"]["median"] / r["steps_per_s"]["median"]
+        r["overhead_factor_cpu"] = r["raw_physics_steps_per_cpu_s"]["median"] / r["steps_per_cpu_s"]["median"]
+        r["physics_share"] = _repeat(lambda: physics_share(env, max(100, n // 4)), repeats)
         reacher_rate = results["reacher_v5"].get("steps_per_s", {}).get("median")
         r["ratio_to_reacher_v5"] = (r["steps_per_s"]["median"] / reacher_rate) if reacher_rate else None
         env.close()
@@ -346,6 +430,11 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
             n_pix = 20 if quick else 500
             r["pixels_obs_steps_per_s"] = {"84x84": _repeat(lambda: pixels_obs_rate(env_id, 84, 84, n_pix), repeats)}
             log(f"{env_id}: pixels observations, steps/s: {readable(r['pixels_obs_steps_per_s'])}")
+            fps = [pixels_obs_fps(env_id, 84, 84, n_pix) for _ in range(repeats)]
+            r["pixels_obs_fps"] = {"84x84": _stats([w for w, _ in fps])}
+            r["pixels_obs_fps_cpu"] = {"84x84": _stats([c for _, c in fps])}
+            log(f"{env_id}: pixels observations built per second (no physics): {readable(r['pixels_obs_fps'])}; "
+                f"per CPU second {readable(r['pixels_obs_fps_cpu'])}")
         r["policy_act_us"] = policy_act_us(env_id, 60 if quick else 3000)
         log(f"{env_id}: act() us: {readable(r['policy_act_us'])}")
         results["envs"][env_id] = r
@@ -411,11 +500,25 @@ def markdown(results: dict) -> str:
         if "render_fps" in r:
             lines.append(f"| {env_id} | {_m(r['render_fps']['84x84'], fmt='{:,.0f}')} | "
                          f"{_m(r['render_fps']['640x480'], fmt='{:,.0f}')} |")
-    pix = {env_id: r["pixels_obs_steps_per_s"] for env_id, r in results["envs"].items()
-           if "pixels_obs_steps_per_s" in r}
+    pix = {env_id: r for env_id, r in results["envs"].items() if "pixels_obs_steps_per_s" in r}
     if pix:
-        lines += ["", f"| env | obs_mode=pixels 84x84 env steps/s (target >= {t['fps_84']:.0f}) |", "|---|---|"]
-        lines += [f"| {env_id} | {_m(v['84x84'])} |" for env_id, v in pix.items()]
+        lines += ["", "Envs with image observations: `features` mode (the default) against the raw physics (wall "
+                  "clock and CPU time of this process, same run), the share of `env.step` spent in MuJoCo's physics, "
+                  f"and `obs_mode=\"pixels\"` at 84x84 (target >= {t['fps_84']:.0f} frames/s): image observations "
+                  "built per second with no physics, and env steps per second:", "",
+                  "| env | features steps/s (min / median / max) | steps per CPU s | raw physics steps/s (wall / CPU) "
+                  "| overhead (wall / CPU) | physics share of env.step | pixel obs 84x84 per s (wall / CPU) | pixels env steps/s |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for env_id, r in pix.items():
+            s = r["steps_per_s"]
+            oc = r.get("overhead_factor_cpu")
+            lines.append(
+                f"| {env_id} | {_m(s, 'min')} / {_m(s)} / {_m(s, 'max')} | {_m(r.get('steps_per_cpu_s'))} | "
+                f"{_m(r['raw_physics_steps_per_s'])} / {_m(r.get('raw_physics_steps_per_cpu_s'))} | "
+                f"{r['overhead_factor']:.1f} / {'-' if oc is None else f'{oc:.1f}'} | "
+                f"{_m(r.get('physics_share'), fmt='{:.2f}')} | {_m((r.get('pixels_obs_fps') or {}).get('84x84'))} / "
+                f"{_m((r.get('pixels_obs_fps_cpu') or {}).get('84x84'))} | "
+                f"{_m(r['pixels_obs_steps_per_s']['84x84'])} |")
     lines += ["", "| env | policy | act() us (min / median / max) |", "|---|---|---|"]
     for env_id, r in results["envs"].items():
         for name, st in r["policy_act_us"].items():

@@ -241,7 +241,8 @@ def cmd_bench(args) -> int:
     envs = args.envs or None
     require_envs(*(envs or []))
     require_writable(args.json, args.md)
-    results = benchmark.run(quick=args.quick, envs=envs, progress=not args.quiet)
+    results = benchmark.run(quick=args.quick, envs=envs, progress=not args.quiet, steps=args.steps,
+                            repeats=args.repeats)
     print(benchmark.markdown(results))
     benchmark.write(results, args.json, args.md)
     for path in (args.json, args.md):
@@ -672,6 +673,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="performance benchmark: env throughput, raw physics, vector envs, rendering, act()")
     p.add_argument("--quick", action="store_true", help="a few hundred steps per env: proves it works, not timing")
     p.add_argument("--envs", nargs="*", default=None, help="env ids (default: every registered env)")
+    p.add_argument("--steps", type=POSITIVE, default=None,
+                   help="env steps per repeat (default: 20000, 300 with --quick)")
+    p.add_argument("--repeats", type=POSITIVE, default=None, help="repeats (default: 3, 1 with --quick)")
     p.add_argument("--json", default=None, help="write results JSON here")
     p.add_argument("--md", default=None, help="write the markdown table here")
     p.add_argument("--quiet", action="store_true")
