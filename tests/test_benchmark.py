@@ -18,6 +18,13 @@ def test_bench_quick_mode_writes_json_and_markdown(tmp_path, capsys):
         assert r["overhead_factor"] == pytest.approx(r["raw_physics_steps_per_s"]["median"]
                                                      / r["steps_per_s"]["median"])
         assert set(r["vector_steps_per_s"]["gymnasium_async"]) == {"1", "2", "4"}
+        assert r["overhead_factor_cpu"] == pytest.approx(r["raw_physics_steps_per_cpu_s"]["median"]
+                                                         / r["steps_per_cpu_s"]["median"])
+        assert 0.0 < r["physics_share"]["median"] < 1.0
+    for env_id in ("SurgEnvs/VesselClamping-v0", "SurgEnvs/CleaningSuction-v0"):  # pixels via image_size / obs_width
+        r = data["envs"][env_id]
+        assert r["pixels_obs_fps"]["84x84"]["median"] > 0 and r["pixels_obs_fps_cpu"]["84x84"]["median"] > 0
+        assert r["pixels_obs_steps_per_s"]["84x84"]["median"] > 0
     trocar = data["envs"]["SurgEnvs/TrocarTeleop-v0"]
     assert {"hybrid_constant", "hybrid_ls", "hybrid_adaptive"} <= set(trocar["policy_act_us"])
     assert "84x84" in trocar["render_fps"]

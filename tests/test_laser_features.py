@@ -158,3 +158,25 @@ def test_tracker_rejects_bad_settings():
         lf.LaserFeatureTracker(hold="nan")
     with pytest.raises(ValueError, match="width"):
         lf.LaserFeatureTracker(width=640)
+
+
+def test_tracker_scalar_path_matches_eq6_and_the_noise_draw():
+    """LaserFeatureTracker.measure (Python floats) gives image_features of the noisy points, with the same normal
+    draw as points + rng.normal(0, std, (3, 2)); hidden markers are zeroed and invalid features hold."""
+    from surg_envs.sensors.laser_features import (LaserFeatureTracker, image_features, led_line_distance, spot_angle,
+                                                  spot_centre)
+
+    pts = np.array([[100.0, 200.0], [180.0, 150.0], [140.0, 230.0]])
+    tracker = LaserFeatureTracker(pixel_noise_std=0.5, width=640, height=480)
+    r = tracker.measure(pts, (True, True, True), np.random.default_rng(7))
+    noisy = pts + np.random.default_rng(7).normal(0.0, 0.5, (3, 2))
+    np.testing.assert_allclose(r.points, noisy, rtol=0, atol=1e-12)
+    p1, p2, p3 = noisy  # Eq. 6 by the NumPy reference functions
+    want = [*spot_centre(p1, p2), led_line_distance(p1, p2, p3), spot_angle(p1, p2)]
+    np.testing.assert_allclose(r.s, want, rtol=1e-12)
+    np.testing.assert_allclose(image_features(p1, p2, p3), want, rtol=1e-12)
+    assert r.valid.all() and r.visible.all()
+    held = r.s.copy()
+    r2 = tracker.measure(np.vstack([pts[:2], [[700.0, 10.0]]]), (True, True, True), np.random.default_rng(8))
+    assert list(r2.visible) == [True, True, False] and list(r2.valid) == [True, True, False, True]
+    assert r2.s[2] == held[2] and (r2.points[2] == 0).all()

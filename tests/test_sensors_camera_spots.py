@@ -152,3 +152,23 @@ def test_bad_arguments(scene):
         LaserSpots(model, ["beam_a", "beam_b"], [1], markers=["mark_a"])
     with pytest.raises(ValueError, match="max_range"):
         LaserSpots(model, ["beam_a"], [1], max_range=0.0)
+
+
+def test_camera_project_of_a_few_points_matches_the_pinhole_model(scene):
+    """The per-step path (a few points, on Python floats) agrees with surg_envs.geometry.camera on points in view,
+    outside the image, behind the camera and NaN; more points take the vectorised path, with the same answer."""
+    model, data = scene
+    camera = Camera(model, "endo", 160, 120)
+    rng = np.random.default_rng(3)
+    pts = np.vstack([rng.uniform(-0.15, 0.15, (5, 3)) * [1, 1, 0.2], [[0.1, 0, 0.5]], [[np.nan, 0, 0]]])
+    want_uv, front = cam_geom.project(pts, data.cam_xpos[0], data.cam_xmat[0], cam_geom.intrinsics(60, 160, 120))
+    want_in = front & cam_geom.in_image(want_uv, 160, 120)
+    assert want_in.any() and not want_in.all() and not front.all()
+    for chunk in (slice(0, 3), slice(3, 7), slice(0, 7)):
+        uv, ok = camera.project(data, pts[chunk])
+        np.testing.assert_allclose(uv, want_uv[chunk], rtol=1e-12, atol=1e-9)
+        np.testing.assert_array_equal(ok, want_in[chunk])
+    many = np.repeat(pts, 3, axis=0)
+    uv, ok = camera.project(data, many)
+    np.testing.assert_allclose(uv, np.repeat(want_uv, 3, axis=0), rtol=1e-12, atol=1e-9)
+    np.testing.assert_array_equal(ok, np.repeat(want_in, 3))
