@@ -67,6 +67,8 @@ _HEART_V1 = MappingProxyType({"replay": "spline", "target_frame": "plane", "ecg_
                               "recording_true_phases": "unknown"})
 #: BeatingHeart-v2: v1 with the learnable reward (-log(1 + J) per term, order one at heart_feedback's error)
 _HEART_V2 = MappingProxyType({**_HEART_V1, "reward_form": "log"})
+#: BeatingHeart-v3: v2 with the phases from motion of harmonic_phases.py (fundamental of each band, causal)
+_HEART_V3 = MappingProxyType({**_HEART_V2, "motion_phases": "harmonic"})
 _CLAMPING_POLICIES = MappingProxyType({
     "visual_servo_staged": _NONE, "visual_servo_direct": _NONE,
     "visual_servo_staged_pixels": MappingProxyType({"obs_mode": "pixels", "markers_off_image": True,
@@ -75,6 +77,8 @@ _CLAMPING_POLICIES = MappingProxyType({
 _CLAMPING_METRICS = ("episode_return", "clamp_success", "feature_error_px", "phi_error_deg", "alpha_error_px",
                      "time_to_converge_s", "max_lateral_force_N", "max_tissue_force_N", "cost")
 
+#: BeatingHeart's vector entry point: native for the synthetic inputs, the SyncVectorEnv fallback with recordings
+HEART_VECTOR = "surg_envs.vector.heart:make_beating_heart_vector_env"
 ENVS: tuple[EnvEntry, ...] = (
     EnvEntry(
         id=f"{NAMESPACE}/TrocarTeleop-v0",
@@ -110,7 +114,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
-        vector_entry_point="surg_envs.vector.fallback:BeatingHeartSyncVectorEnv",
+        vector_entry_point=HEART_VECTOR,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/CleaningSuction-v0",
@@ -121,6 +125,19 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_SUCTION_METRICS,
         policies=_SUCTION_POLICIES,
         reference_policy="sweep_and_suction",
+        vector_entry_point="surg_envs.vector.fallback:CleaningSuctionSyncVectorEnv",
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/CleaningSuction-v1",
+        entry_point="surg_envs.envs.cleaning_suction:CleaningSuctionEnv",
+        description="CleaningSuction with the liquid flowing like a saline film (lubrication-law flow constants, "
+                    "a 50 um film held by the tissue), so suction is not starved by slow inflow.",
+        kwargs=MappingProxyType({"liquid_model": "thin_film"}),
+        recorder="surg_envs.metrics.suction:SuctionRecorder",
+        key_metrics=_SUCTION_METRICS,
+        policies=_SUCTION_POLICIES,
+        reference_policy="sweep_and_suction",
+        vector_entry_point="surg_envs.vector.fallback:CleaningSuctionSyncVectorEnv",
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v1",
@@ -132,6 +149,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
+        vector_entry_point=HEART_VECTOR,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/VesselClamping-v0",
@@ -142,6 +160,7 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_CLAMPING_METRICS,
         policies=_CLAMPING_POLICIES,
         reference_policy="visual_servo_staged",
+        vector_entry_point="surg_envs.vector.fallback:VesselClampingSyncVectorEnv",
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v2",
@@ -153,6 +172,19 @@ ENVS: tuple[EnvEntry, ...] = (
         key_metrics=_HEART_METRICS,
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
+        vector_entry_point=HEART_VECTOR,
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/BeatingHeart-v3",
+        entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
+        description="BeatingHeart-v2 with phases from motion by causal harmonic regression (the fundamental of the "
+                    "cardiac and respiratory bands): cycles counted right, breathing found within ~1.5 breaths.",
+        kwargs=_HEART_V3,
+        recorder="surg_envs.metrics.heart:HeartRecorder",
+        key_metrics=_HEART_METRICS,
+        policies=_HEART_POLICIES,
+        reference_policy="duindam_sastry",
+        vector_entry_point=HEART_VECTOR,
     ),
 )
 _BY_ID = {e.id: e for e in ENVS}

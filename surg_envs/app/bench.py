@@ -146,10 +146,12 @@ NATIVE_NS = (1, 8, 64, 256)
 
 
 def native_vector_rates(env_id: str, steps: int, ns=NATIVE_NS) -> dict | None:
-    """For each N: aggregate steps/s of the env's native vector env (random actions, autoresets included) and of
-    its raw batched physics (the same per-env models stepped by the same ``mujoco.rollout`` pool, threads and
-    substeps, constant controls), measured back to back in this run; ``overhead`` is their ratio (limit 1.0).
-    None for an id without a native vector env."""
+    """For each N: aggregate steps/s of the env's native vector env and of its raw batched physics (the same
+    per-env models and inputs stepped by the same ``mujoco.rollout`` pool, threads and substeps, no Python),
+    measured in alternating blocks in this run; ``overhead`` is their ratio (limit 1.0). Two workloads: random
+    actions (``steps_per_s``; autoresets included, for the heart every ~25 steps as the tool crashes or runs
+    away) and zero actions (``zero_action``: the episodes run to the horizon, the steady step cost).
+    None for an id without a vector entry point, ``{"native": False}`` for a fallback."""
     from surg_envs.registration import entry
 
     e = entry(env_id)
@@ -157,28 +159,38 @@ def native_vector_rates(env_id: str, steps: int, ns=NATIVE_NS) -> dict | None:
         return None
     out = {}
     for n in ns:
-        venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
-        if not getattr(venv, "native", False):
+        row = {}
+        for workload in ("random", "zero"):
+            venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+            if not getattr(venv, "native", False):
+                venv.close()
+                return {"native": False}
+            venv.reset(seed=0)
+            venv.action_space.seed(0)
+            acts = [venv.action_space.sample() * (workload == "random") for _ in range(8)]
+            ph = venv.physics
+            iters = max(10, steps // n)
+            blocks = 5
+            per = max(2, iters // blocks)
+            for i in range(3):
+                venv.step(acts[i])
+            t_env = t_raw = 0.0
+            for _ in range(blocks):
+                t0 = time.perf_counter()
+                for i in range(per):
+                    venv.step(acts[i % 8])
+                t1 = time.perf_counter()
+                for _ in range(per):
+                    ph.step()
+                t_env += t1 - t0
+                t_raw += time.perf_counter() - t1
+            env_rate, raw = blocks * per * n / t_env, blocks * per * n / t_raw
+            key = "" if workload == "random" else "zero_action_"
+            row.update({f"{key}steps_per_s": env_rate, f"{key}raw_batched_physics_steps_per_s": raw,
+                        f"{key}overhead": raw / env_rate})
+            row["threads"] = ph.nthread
             venv.close()
-            return {"native": False}
-        venv.reset(seed=0)
-        venv.action_space.seed(0)
-        acts = [venv.action_space.sample() for _ in range(8)]
-        iters = max(10, steps // n)
-        for i in range(3):
-            venv.step(acts[i])
-        t0 = time.perf_counter()
-        for i in range(iters):
-            venv.step(acts[i % 8])
-        env_rate = iters * n / (time.perf_counter() - t0)
-        ph = venv.physics
-        t0 = time.perf_counter()
-        for _ in range(iters):
-            ph.step()
-        raw = iters * n / (time.perf_counter() - t0)
-        out[str(n)] = {"steps_per_s": env_rate, "raw_batched_physics_steps_per_s": raw, "overhead": raw / env_rate,
-                       "threads": ph.nthread}
-        venv.close()
+        out[str(n)] = row
     return out
 
 
@@ -297,13 +309,15 @@ def estimator_costs(quick: bool = False) -> dict:
 
 
 SUCTION_ID = "SurgEnvs/CleaningSuction-v0"
+#: every CleaningSuction version: the liquid model's flow constants (hence its flow sub-steps) differ
+SUCTION_IDS = ("SurgEnvs/CleaningSuction-v0", "SurgEnvs/CleaningSuction-v1")
 
 
-def liquid_share(n: int, seed: int = 0) -> dict:
-    """CleaningSuction-v0: wall time of the liquid model (``LiquidLayer.step`` and the coverage update, i.e. the
+def liquid_share(n: int, seed: int = 0, env_id: str = SUCTION_ID) -> dict:
+    """CleaningSuction: wall time of the liquid model (``LiquidLayer.step`` and the coverage update, i.e. the
     env's ``_step_liquid``) against the whole ``env.step``, at the default grid, with the pump alternating between
     irrigation and suction every 2 s and small random arm motions. Target (issue 13): share <= 0.5."""
-    env = gym.make(SUCTION_ID)
+    env = gym.make(env_id)
     u = env.unwrapped
     spent = [0.0]
     original = u._step_liquid
@@ -325,8 +339,8 @@ def liquid_share(n: int, seed: int = 0) -> dict:
             env.reset()
     total = time.perf_counter() - t0
     env.close()
-    return {"grid": list(u.liquid.shape), "env_step_us": total / n * 1e6, "liquid_us": spent[0] / n * 1e6,
-            "liquid_share": spent[0] / total}
+    return {"grid": list(u.liquid.shape), "flow_substeps": u.liquid.substeps_for(u.control_dt),
+            "env_step_us": total / n * 1e6, "liquid_us": spent[0] / n * 1e6, "liquid_share": spent[0] / total}
 
 
 def liquid_grid_costs(steps: int, sizes=(24, 32, 48), dt: float = 0.02) -> list[dict]:
@@ -440,10 +454,15 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
         results["envs"][env_id] = r
     results["heart_estimator"] = estimator_costs(quick)
     log(f"heart estimator: {readable(results['heart_estimator'])}")
-    if envs is None or SUCTION_ID in envs:
-        results["liquid"] = {"share": _repeat_dict(lambda: liquid_share(300 if quick else 3000), repeats),
-                             "grids": liquid_grid_costs(100 if quick else 2000)}
-        log(f"liquid model: {readable(results['liquid']['share'])}")
+    suction_ids = [i for i in SUCTION_IDS if envs is None or i in envs]
+    if suction_ids:
+        shares = {i: _repeat_dict(lambda i=i: liquid_share(300 if quick else 3000, env_id=i), repeats)
+                  for i in suction_ids}
+        results["liquid"] = {"shares": shares, "grids": liquid_grid_costs(100 if quick else 2000)}
+        if SUCTION_ID in shares:
+            results["liquid"]["share"] = shares[SUCTION_ID]  # the key of earlier results: CleaningSuction-v0
+        for i, sh in shares.items():
+            log(f"liquid model ({i}): {readable(sh)}")
     return results
 
 
@@ -486,15 +505,19 @@ def markdown(results: dict) -> str:
             lines.append(f"| {env_id} | {kind} | " + " | ".join(f"{vals[k]:,.0f}" for k in ("1", "2", "4")) + " |")
     lines += ["", "Native vector envs (one mujoco.rollout call per control step; overhead = raw batched physics steps/s "
               f"/ env steps/s, target <= {t['overhead_factor']} at N = 64):", "",
-              "| env | N | threads | steps/s | raw batched physics steps/s | overhead |", "|---|---|---|---|---|---|"]
+              "| env | N | threads | steps/s (random actions) | raw batched physics steps/s | overhead | "
+              "steps/s (zero actions) | raw | overhead |", "|---|---|---|---|---|---|---|---|---|"]
     for env_id, r in results["envs"].items():
         nv = r.get("native_vector")
         if not nv or not nv.get("native", True):
-            lines.append(f"| {env_id} | - | - | {'fallback (SyncVectorEnv), not native' if nv else 'none'} | - | - |")
+            lines.append(f"| {env_id} | - | - | {'fallback (SyncVectorEnv), not native' if nv else 'none'} | - | - "
+                         "| - | - | - |")
             continue
         for n, row in nv.items():
             lines.append(f"| {env_id} | {n} | {row['threads']} | {row['steps_per_s']:,.0f} | "
-                         f"{row['raw_batched_physics_steps_per_s']:,.0f} | {row['overhead']:.2f} |")
+                         f"{row['raw_batched_physics_steps_per_s']:,.0f} | {row['overhead']:.2f} | "
+                         f"{row['zero_action_steps_per_s']:,.0f} | {row['zero_action_raw_batched_physics_steps_per_s']:,.0f} "
+                         f"| {row['zero_action_overhead']:.2f} |")
     lines += ["", "| env | rgb_array 84x84 frames/s | 640x480 frames/s |", "|---|---|---|"]
     for env_id, r in results["envs"].items():
         if "render_fps" in r:
@@ -535,13 +558,17 @@ def markdown(results: dict) -> str:
                          f"{e['recursive_update_us']:.0f} | {e['solve_from_sums_ms']:.1f} |")
     liq = results.get("liquid")
     if liq:
-        sh = liq["share"]
-        lines += ["", f"CleaningSuction-v0 liquid model at the default {sh['grid'][0]} x {sh['grid'][1]} grid "
+        shares = liq.get("shares") or {SUCTION_ID: liq["share"]}
+        grid = next(iter(shares.values()))["grid"]
+        lines += ["", f"CleaningSuction liquid model at the default {grid[0]} x {grid[1]} grid "
                   "(target: at most half of the env step):", "",
-                  "| env step (us, median) | liquid model (us, median) | share (min / median / max) |", "|---|---|---|",
-                  f"| {sh['env_step_us']['median']:.0f} | {sh['liquid_us']['median']:.0f} | "
-                  f"{sh['liquid_share']['min']:.2f} / {sh['liquid_share']['median']:.2f} / "
-                  f"{sh['liquid_share']['max']:.2f} |", "",
+                  "| env id | flow sub-steps | env step (us, median) | liquid model (us, median) | "
+                  "share (min / median / max) |", "|---|---|---|---|---|"]
+        for i, sh in shares.items():
+            lines.append(f"| {i} | {sh.get('flow_substeps', '-')} | {sh['env_step_us']['median']:.0f} | "
+                         f"{sh['liquid_us']['median']:.0f} | {sh['liquid_share']['min']:.2f} / "
+                         f"{sh['liquid_share']['median']:.2f} / {sh['liquid_share']['max']:.2f} |")
+        lines += ["",
                   "| grid | carry contaminant | flow sub-steps | LiquidLayer.step (us) | liquid balance error | "
                   "contamination balance error |", "|---|---|---|---|---|---|"]
         for r in liq["grids"]:

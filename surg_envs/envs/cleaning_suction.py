@@ -1,4 +1,4 @@
-"""SurgEnvs/CleaningSuction-v0: irrigate a region the surgeon outlines on the image, then suck the liquid up."""
+"""SurgEnvs/CleaningSuction-v0/v1: irrigate a region the surgeon outlines on the image, then suck the liquid up."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from surg_envs.envs.mujoco_env import MujocoTaskEnv
 from surg_envs.envs.obs_layout import ObsBlock, ObsLayout, symmetric
 from surg_envs.envs.trocar_arm import ARM_KWARGS, RESET_OPTIONS, REWARD_WEIGHTS, TrocarArm
 from surg_envs.geometry import camera as pinhole
-from surg_envs.geometry.polygon import polygon_area, points_in_polygon, validate_polygon
+from surg_envs.geometry.polygon import DEFAULT_MIN_AREA, polygon_area, points_in_polygon, validate_polygon
 from surg_envs.models.suction import (
     CELL,
     ORGAN_GROUP,
@@ -24,12 +24,12 @@ from surg_envs.models.suction import (
     organ_heights,
     random_organ_pose,
 )
-from surg_envs.physiology.surface_liquid import LiquidLayer
-from surg_envs.sensors.camera import Camera
+from surg_envs.physiology.surface_liquid import LiquidLayer, thin_film_constants
+from surg_envs.sensors.camera import Camera, upload_assets
 from surg_envs.sensors.laser_features import LaserFeatureTracker
 from surg_envs.sensors.laser_spot import LaserSpots
 from surg_envs.tasks.reward_terms import RewardTerms
-from surg_envs.validation import check_choice, check_number, check_positive
+from surg_envs.validation import check_choice, check_int, check_number, check_positive
 
 OBS_MODES = ("features", "pixels")
 MAX_VERTICES = 8
@@ -43,7 +43,16 @@ REGION_SHAPES = {
     "L": [(-1, -1), (1, -1), (1, -0.1), (0.05, -0.1), (0.05, 1), (-1, 1)],
     "hexagon": [(math.cos(a), 0.75 * math.sin(a)) for a in np.linspace(0, 2 * math.pi, 6, endpoint=False)],
 }
-REGION_RADIUS_PX = (60.0, 110.0)  # at 640 x 480; scaled with the image height
+REGION_RADIUS_PX = (60.0, 110.0)  # at 640 x 480; scaled with the image height (and narrowed in a narrower image)
+#: smallest width / height: in a narrower image (fovy fixed) the organ strip seen is under ~2 liquid cells wide
+MIN_ASPECT = 0.1
+#: the liquid's flow constants per ``liquid_model`` (``liquid_kwargs`` overrides them key by key). ``"v0"``: the
+#: LiquidLayer defaults (D0 = 1e-4 m^2/s saturating at 1.2 mm, a 0.2 mm film held by the tissue), which drain
+#: ~30x slower than saline. ``"thin_film"`` (v1): the lubrication law of a saline film, D(h_s) = g h_s^3 / (3 nu)
+#: at the saturation depth h_s = 0.55 mm (5.4e-4 m^2/s; h_s is where the explicit scheme's sub-steps, ~D0, keep
+#: the liquid model within half of the env step), and a 50 um film held by the tissue (what a film drains to in
+#: about a minute on a 5 deg slope, Jeffreys: h = sqrt(3 nu L / (g S t)) for L = 5 cm).
+LIQUID_MODELS = {"v0": {}, "thin_film": thin_film_constants(saturation_depth=5.5e-4, retention_depth=5e-5)}
 DEFAULT_REWARD_WEIGHTS = {"cleaning": 10.0, "residual_liquid": -0.05, "spill": -0.2, "tissue_force": -1.0,
                           "tissue_suction": -1.0, "finished": 10.0, "time": -0.01,
                           "lateral_force": REWARD_WEIGHTS["lateral_force"], "action_rate": REWARD_WEIGHTS["action_rate"]}
@@ -138,17 +147,23 @@ class CleaningSuctionEnv(MujocoTaskEnv):
 
     ## Arguments
     The arm's (``TrocarArm``, see TrocarTeleop-v0; here ``depth_range`` defaults to (0.06, 0.10) m, which keeps
-    the tip 5-11 cm above the organ), ``control_freq`` (50 Hz), ``physics_dt``, ``horizon_s`` (300: the simulated liquid drains towards the nozzle slowly, see the README), ``obs_mode``,
-    ``obs_width``/``obs_height`` (84), ``width``/``height`` (feature image size, 640 x 480), ``region`` (polygon
+    the tip 5-11 cm above the organ), ``control_freq`` (50 Hz), ``physics_dt``, ``horizon_s`` (300: on v0 the simulated liquid drains towards the nozzle slowly, see the README), ``obs_mode``,
+    ``obs_width``/``obs_height`` (84; in [16, 640] x [16, 480]), ``width``/``height`` (feature image size, 640 x 480;
+    each in [16, 4096], ``width >= 0.1 height``: a narrower image sees an organ strip under ~2 liquid cells wide; a
+    drawn outline is narrowed to fit an image narrower than 4:3), ``region`` (polygon
     px or None), ``organ_pose`` (:class:`OrganPose` or None: drawn), ``map_shape`` ((12, 16)), ``max_flow``
     (2e-6 m^3/s), ``suction_rate`` (5e-6 m^3/s), ``suction_radius`` (5e-3 m), ``suction_reach`` (0.015 m),
-``liquid_kwargs`` (LiquidLayer physics; the grid is the organ's 48 x 48; ``boundary`` defaults to ``"closed"``), ``pixel_noise_std`` (0.5 px),
+``liquid_kwargs`` (LiquidLayer physics; the grid is the organ's 48 x 48; ``boundary`` defaults to ``"closed"``; over
+    the constants of) ``liquid_model`` (``"v0"`` or ``"thin_film"``, see :data:`LIQUID_MODELS`), ``pixel_noise_std`` (0.5 px),
     ``coverage_goal`` (0.9), ``residual_goal`` (0.1), ``tissue_force_limit`` (1 N), ``hard_tissue_force_limit``
     (5 N), ``contact_threshold`` (0.05 N), ``reward_weights``, ``render_mode``.
     ``reset(options=...)`` accepts ``region``, ``organ_pose``, ``depth``, ``stiffness``.
 
     ## Version history
     * v0: initial release.
+    * v1: ``liquid_model="thin_film"``: the liquid flows and drains like a saline film (lubrication law at the
+      0.55 mm saturation depth, D0 = 5.4e-4 m^2/s instead of 1e-4; the tissue holds a 50 um film instead of
+      0.2 mm; :data:`LIQUID_MODELS`), so suction is no longer starved by slow inflow.
     """
 
     #: the trocar arm's arguments, passed through ``**arm_kwargs`` (documented in ``envs/trocar_arm.py``)
@@ -174,6 +189,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         suction_radius: float = 5e-3,
         suction_reach: float = 0.015,
         liquid_kwargs: dict | None = None,
+        liquid_model: str = "v0",
         pixel_noise_std: float = 0.5,
         coverage_goal: float = 0.9,
         residual_goal: float = 0.1,
@@ -185,15 +201,18 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     ):
         arm_kwargs.setdefault("depth_range", (0.06, 0.10))
         super().__init__("cleaning_suction.xml", control_freq, physics_dt, render_mode, width, height, "endoscope")
+        if self.width < MIN_ASPECT * self.height:  # the organ's liquid grid must be seen across the image
+            raise ValueError(f"width must be in [{math.ceil(MIN_ASPECT * self.height)}, 4096] px at height "
+                             f"{self.height} (at least {MIN_ASPECT:g} x height), got {width!r}")
         # the scene with the cannula tip (MjSpec), replacing the plain scene the base class compiled
         self.model = build_model(physics_dt)
-        self.model.vis.global_.offwidth = max(self.width, int(obs_width), 640)
-        self.model.vis.global_.offheight = max(self.height, int(obs_height), 480)
+        self.obs_width = check_int("obs_width", obs_width, 16, 640)
+        self.obs_height = check_int("obs_height", obs_height, 16, 480)
+        self.model.vis.global_.offwidth = max(self.width, self.obs_width, 640)
+        self.model.vis.global_.offheight = max(self.height, self.obs_height, 480)
         self.data = mujoco.MjData(self.model)
         self.horizon_s = check_number("horizon_s", horizon_s, self.control_dt, 1e5)
         self.obs_mode = check_choice("obs_mode", obs_mode, OBS_MODES)
-        self.obs_width = int(check_number("obs_width", obs_width, 16, 640))
-        self.obs_height = int(check_number("obs_height", obs_height, 16, 480))
         if np.ndim(map_shape) != 1 or len(map_shape) != 2:
             raise ValueError(f"map_shape must be a (rows, cols) pair of ints in [1, 64], got {map_shape!r}")
         self.map_shape = (int(check_number("map_shape[0]", map_shape[0], 1, 64)),
@@ -217,7 +236,11 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self.K = self.scope.K
         x0 = self.physics.centre - PATCH_HALF - 0.5 * CELL
         self._X, self._Y = self.physics.vertex_grid()
-        lk = {"boundary": "closed", **(liquid_kwargs or {})}
+        self.liquid_model = check_choice("liquid_model", liquid_model, tuple(LIQUID_MODELS))
+        if liquid_kwargs is not None and not isinstance(liquid_kwargs, dict):
+            raise ValueError(f"liquid_kwargs must be a dict of LiquidLayer arguments or None, got "
+                             f"{type(liquid_kwargs).__name__}")
+        lk = {"boundary": "closed", **LIQUID_MODELS[self.liquid_model], **(liquid_kwargs or {})}
         for fixed in ("heights", "cell_size", "origin"):
             if fixed in lk:
                 raise ValueError(f"liquid_kwargs may not set {fixed!r} (the organ fixes it)")
@@ -240,6 +263,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
                 "image": spaces.Box(0, 255, (self.obs_height, self.obs_width, 3), dtype=np.uint8),
                 "state": self._state_layout.space()})
         self._hfield_version = 0
+        self._uploaded: dict[str, int] = {}  # renderer -> the organ version it shows
         self._pump = 0.0
         self._init_episode_state()
 
@@ -247,7 +271,9 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     def _check_region(self, region, name: str) -> np.ndarray:
         """A valid image polygon (see :func:`validate_polygon`) of at most :data:`MAX_VERTICES` vertices; the
         geometry against the organ is checked per episode (:meth:`_project_region`)."""
-        p = validate_polygon(region, self.width, self.height, name=name)
+        # the minimum area in px^2 shrinks with a smaller image (the same solid angle; MIN_REGION_CELLS still holds)
+        p = validate_polygon(region, self.width, self.height, name=name,
+                             min_area=DEFAULT_MIN_AREA * min(1.0, self.height / 480.0) ** 2)
         if len(p) > MAX_VERTICES:
             raise ValueError(f"{name} must have at most {MAX_VERTICES} vertices, got {len(p)}")
         return p
@@ -374,6 +400,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         cam_pos, cam_mat = self.scope.pose(self.data)
         names = sorted(REGION_SHAPES)
         scale = self.height / 480.0
+        squeeze = min(1.0, (self.width / self.height) / (640.0 / 480.0))
         for _ in range(50):
             shape = np.array(REGION_SHAPES[names[rng.integers(len(names))]], dtype=float)
             x, y = rng.uniform(-0.025, 0.025, size=2)
@@ -383,6 +410,8 @@ class CleaningSuctionEnv(MujocoTaskEnv):
             a = rng.uniform(0, 2 * math.pi)
             rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
             poly = uv[0] + rng.uniform(*REGION_RADIUS_PX) * scale * shape @ rot.T
+            if squeeze < 1.0:  # an image narrower than 4:3: the outline narrowed to fit it
+                poly[:, 0] = uv[0, 0] + (poly[:, 0] - uv[0, 0]) * squeeze
             try:
                 poly = self._check_region(poly, "region")
                 self._project_region(poly, "region")
@@ -563,19 +592,22 @@ class CleaningSuctionEnv(MujocoTaskEnv):
                 "obs_mode": self.obs_mode}
 
     # ------------------------------------------------------------ rendering
-    def _upload(self, renderer, texture: bool = True) -> None:
-        """Upload the organ height field (when this renderer has not seen the episode's organ yet) and, with
-        ``texture``, the liquid and contamination drawn into the organ texture, to ``renderer``'s GPU context."""
-        renderer._gl_context.make_current()
-        if getattr(renderer, "_surg_hfield_version", None) != self._hfield_version:
-            mujoco.mjr_uploadHField(self.model, renderer._mjr_context, self.physics.hfield_id)
-            renderer._surg_hfield_version = self._hfield_version
+    def _organ_assets(self, key: str, texture: bool) -> dict[str, tuple[int, ...]]:
+        """The organ height field (when the renderer ``key`` has not seen the episode's organ yet) and, with
+        ``texture``, the organ texture with the liquid and contamination drawn into it (written into the model here),
+        as the ids to upload."""
+        hfields = ()
+        if self._uploaded.get(key) != self._hfield_version:
+            hfields = (self.physics.hfield_id,)
+            self._uploaded[key] = self._hfield_version
+        textures = ()
         if texture:
             rgba = self.liquid.colour_map()
             a = rgba[..., 3:]
             rgb = TISSUE_RGB * (1.0 - a) + rgba[..., :3] * a
             self.physics.set_texture((np.clip(rgb, 0, 1) * 255).astype(np.uint8))
-            mujoco.mjr_uploadTexture(self.model, renderer._mjr_context, self.physics.texture_id)
+            textures = (self.physics.texture_id,)
+        return {"hfields": hfields, "textures": textures}
 
     def render(self):
         """``rgb_array``: the ``camera`` view (default the endoscope) with the liquid and contamination in the organ
@@ -583,12 +615,13 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         if self.render_mode is not None:
             if self._renderer is None:
                 super().render()  # builds the renderer
-            self._upload(self._renderer, texture=self.render_mode == "rgb_array")
+            upload_assets(self._renderer, self.model,
+                          **self._organ_assets("render", texture=self.render_mode == "rgb_array"))
         return super().render()
 
     def _endoscope_image(self) -> np.ndarray:
         """The ``pixels`` observation: the endoscope view at ``obs_width x obs_height``."""
-        self._upload(self.obs_camera._ensure_renderer())
+        self.obs_camera.upload(**self._organ_assets("obs", texture=True))
         return self.obs_camera.image(self.data)
 
     def close(self):
