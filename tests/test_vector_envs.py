@@ -9,6 +9,7 @@ import pytest
 
 import surg_envs  # noqa: F401
 from surg_envs.registration import ENVS, entry
+from tests.vector_trajectories import single_trajectories, vector_trajectory
 
 VECTOR_IDS = [e.id for e in ENVS if e.vector_entry_point]
 #: info entries compared between the native and the single env
@@ -17,29 +18,7 @@ NATIVE_TROCAR = ["SurgEnvs/TrocarTeleop-v0", "SurgEnvs/TrocarTeleop-v1"]
 
 
 def _single_trajectory(env_id, kwargs, seeds, actions):
-    """Each env alone, stepped like a next-step autoreset vector env."""
-    out = []
-    for i, seed in enumerate(seeds):
-        env = gym.make(env_id, **kwargs).unwrapped
-        obs, _ = env.reset(seed=seed)
-        rec = {"obs": [obs], "reward": [], "terminated": [], "truncated": [], "reason": [], **{k: [] for k in INFO}}
-        need = False
-        for a in actions[:, i]:
-            if need:
-                obs, info = env.reset()
-                r, te, tr, reason = 0.0, False, False, ""
-                need = False
-            else:
-                obs, r, te, tr, info = env.step(a)
-                reason = info["termination_reason"]
-                need = te or tr
-            for k, v in zip(("obs", "reward", "terminated", "truncated", "reason"), (obs, r, te, tr, reason)):
-                rec[k].append(v)
-            for k in INFO:
-                rec[k].append(info[k])
-        env.close()
-        out.append({k: np.asarray(v) for k, v in rec.items()})
-    return out
+    return single_trajectories(env_id, kwargs, seeds, actions, INFO)
 
 
 @pytest.mark.parametrize("env_id,kwargs", [
@@ -52,16 +31,7 @@ def test_native_matches_single_env(env_id, kwargs):
     the single env's to 1e-9, flags and end reasons exactly."""
     n, steps = 3, 300
     actions = np.random.default_rng(7).uniform(-1.3, 1.3, (steps, n, 6))
-    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
-    obs, _ = venv.reset(seed=40)
-    got = {"obs": [obs], "reward": [], "terminated": [], "truncated": [], "reason": [], **{k: [] for k in INFO}}
-    for a in actions:
-        obs, r, te, tr, info = venv.step(a)
-        for k, v in zip(("obs", "reward", "terminated", "truncated", "reason"),
-                        (obs, r, te, tr, info["termination_reason"])):
-            got[k].append(v)
-        for k in INFO:
-            got[k].append(info[k])
+    venv, got = vector_trajectory(env_id, kwargs, 40, actions, INFO)
     venv.close()
     want = _single_trajectory(env_id, kwargs, [40 + i for i in range(n)], actions)
     ends = 0

@@ -15,6 +15,7 @@ from surg_envs.geometry import se3
 from surg_envs.physiology.synthetic_signals import synthesize_surface_tracks
 from surg_envs.vector.fallback import BeatingHeartSyncVectorEnv
 from surg_envs.vector.heart import BeatingHeartVectorEnv
+from tests.vector_trajectories import single_trajectories, vector_trajectory
 
 INFO = ("J", "J_tran", "position_error_mm", "orientation_error_deg", "time_s", "true_cardiac_phase",
         "observed_cardiac_phase", "true_ventilator_phase", "delta_m", "is_success", "reference_changed",
@@ -23,43 +24,11 @@ HEART_IDS = ["SurgEnvs/BeatingHeart-v0", "SurgEnvs/BeatingHeart-v1", "SurgEnvs/B
 
 
 def _single(env_id, kwargs, seeds, actions):
-    """Each env alone, stepped like a next-step autoreset vector env."""
-    out = []
-    for i, seed in enumerate(seeds):
-        env = gym.make(env_id, **kwargs).unwrapped
-        obs, info = env.reset(seed=seed)
-        rec = {"obs": [obs], "reward": [], "terminated": [], "truncated": [], "reason": [], **{k: [] for k in INFO}}
-        need = False
-        for a in actions[:, i]:
-            if need:
-                obs, info = env.reset()
-                r, te, tr, need = 0.0, False, False, False
-            else:
-                obs, r, te, tr, info = env.step(a)
-                need = te or tr
-            for k, v in zip(("obs", "reward", "terminated", "truncated", "reason"),
-                            (obs, r, te, tr, info["termination_reason"])):
-                rec[k].append(v)
-            for k in INFO:
-                rec[k].append(info[k])
-        env.close()
-        out.append({k: np.asarray(v) for k, v in rec.items()})
-    return out
+    return single_trajectories(env_id, kwargs, seeds, actions, INFO)
 
 
 def _vector(env_id, kwargs, seed, actions, **vec_kwargs):
-    venv = gym.make_vec(env_id, num_envs=actions.shape[1], vectorization_mode="vector_entry_point", **kwargs,
-                        **vec_kwargs)
-    obs, _ = venv.reset(seed=seed)
-    got = {"obs": [obs], "reward": [], "terminated": [], "truncated": [], "reason": [], **{k: [] for k in INFO}}
-    for a in actions:
-        obs, r, te, tr, info = venv.step(a)
-        for k, v in zip(("obs", "reward", "terminated", "truncated", "reason"),
-                        (obs, r, te, tr, info["termination_reason"])):
-            got[k].append(v)
-        for k in INFO:
-            got[k].append(info[k])
-    return venv, {k: np.asarray(v) for k, v in got.items()}
+    return vector_trajectory(env_id, kwargs, seed, actions, INFO, **vec_kwargs)
 
 
 CASES = [
