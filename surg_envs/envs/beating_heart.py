@@ -304,9 +304,15 @@ class BeatingHeartEnv(MujocoTaskEnv):
         return self.reference_values(bool(turned), bool(reduced))
 
     def reference_values(self, turned: bool, reduced: bool) -> tuple[float, np.ndarray]:
-        """``(Delta, E)`` of a stage of the reference schedule (:func:`heart_math.reference_stage`)."""
-        return (self.delta_after_fig4 if reduced else self.delta0,
-                se3.rot_z(self.rotation0 + 90.0 * DEG if turned else self.rotation0))
+        """``(Delta, E)`` of a stage of the reference schedule (:func:`heart_math.reference_stage`); the same
+        objects for the same stage and parameters (cached: the per-step query), so do not modify ``E``."""
+        key = (turned, reduced, self.delta0, self.delta_after_fig4, self.rotation0)
+        cache = self.__dict__.setdefault("_reference_cache", {})
+        val = cache.get(key)
+        if val is None:
+            val = cache[key] = (self.delta_after_fig4 if reduced else self.delta0,
+                                se3.rot_z(self.rotation0 + 90.0 * DEG if turned else self.rotation0))
+        return val
 
     # ------------------------------------------------------------------ hooks
     def _reset_task(self, options: dict) -> None:
@@ -354,7 +360,7 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self._ncon = self.physics.update_contacts()
         prev = (self._delta, self._e)
         self._delta, self._e = self.reference(t)
-        self._changed = prev[0] != self._delta or not np.array_equal(prev[1], self._e)
+        self._changed = prev[0] != self._delta or (prev[1] is not self._e and not np.array_equal(prev[1], self._e))
         if self._changed:
             self._e_quat = se3.mat_to_quat(self._e)
 
@@ -412,10 +418,12 @@ class BeatingHeartEnv(MujocoTaskEnv):
             q_m = se3.quat_mul(se3.quat_from_rotvec(rng.normal(0.0, self.pose_noise_rot, 3)), q_m)
         q_r, p_r = self.physics.tool_pose()
         phi_d, phi_h = sig.phases(t)[2:]
-        # relative errors of Eq. 12 from the measured heart pose
-        r_rel, p_rel = hm.relative_pose(q_m, p_m, q_r, p_r)
-        pos_err = hm.position_error(r_rel, p_rel, self._delta)
-        rot_err = hm.rotation_error(self._e_quat, q_m, q_r)
+        # relative errors of Eq. 12 from the measured heart pose (one-row forms of the vector env's batched
+        # functions, bit for bit)
+        ql_m, ql_r = q_m.tolist(), q_r.tolist()
+        r_rel, p_rel = hm.relative_pose_one(ql_m, p_m.tolist(), ql_r, p_r.tolist())
+        pos_err = hm.position_error_one(r_rel, p_rel, self._delta)
+        rot_err = hm.rotation_error_one(self._e_quat.tolist(), ql_m, ql_r)
         parts = [p_m, se3.quat_canonical(q_m), p_r, se3.quat_canonical(q_r), self.physics.tool_twist(),
                  [self._delta], self._e_quat, [math.sin(2 * math.pi * phi_d), math.cos(2 * math.pi * phi_d)],
                  [math.sin(2 * math.pi * phi_h), math.cos(2 * math.pi * phi_h)], [sig.ecg_at(t)], pos_err, rot_err]
@@ -431,7 +439,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
         t = float(self.data.time)
         q_h, p_h = self._heart_now
         q_r, p_r = self.physics.tool_pose()
-        err = hm.pose_errors(q_h, p_h, q_r, p_r, self._delta, self._e, K_P, self._k_rot)  # Eq. 12
+        err = hm.pose_errors_one(q_h.tolist(), p_h.tolist(), q_r.tolist(), p_r.tolist(), self._delta, self._e, K_P,
+                                 self._k_rot)  # Eq. 12, hm.pose_errors of one row
         phi_d, phi_h, obs_d, obs_h = self.signals.phases(t)
         extra = {}
         rec = self.signals.recording

@@ -65,6 +65,75 @@ def remaining_steps(horizon_s: float, t, control_dt: float):
 def reference_stage(schedule: str, t) -> tuple[np.ndarray, np.ndarray]:
     """Which reference holds at ``t``: ``(turned, reduced)`` booleans (fig4: E turned at 7 s, Delta reduced at
     14 s; constant: never)."""
-    t = np.asarray(t, dtype=float)
     on = schedule == "fig4"
+    if type(t) is float:  # one time: Python booleans
+        return on and t >= FIG4_TURN_S - 1e-9, on and t >= FIG4_DELTA_S - 1e-9
+    t = np.asarray(t, dtype=float)
     return on & (t >= FIG4_TURN_S - 1e-9), on & (t >= FIG4_DELTA_S - 1e-9)
+
+
+# --- one env, Python floats: the batched functions above for a batch of one, bit for bit (the same IEEE operations
+# in the same order; the matrix product and the trace by the same NumPy calls, the arc functions from NumPy), at a
+# fraction of the cost of NumPy on arrays of one row; ``tests/test_heart_math_one.py`` checks the equality ---------
+def _rot_rows(q) -> list:
+    """``se3.quat_to_mat`` (batched branch) of one quaternion given as a list: rows as lists."""
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+
+
+def relative_pose_one(q_h, p_h, q_r, p_r) -> tuple[np.ndarray, list]:
+    """:func:`relative_pose` of one pair of poses: ``(R_r^h (3, 3) array, p_r^h list)``."""
+    r_h = _rot_rows(q_h)
+    rt = np.array(r_h).T
+    r_rel = rt @ np.array(_rot_rows(q_r))
+    d0, d1, d2 = p_r[0] - p_h[0], p_r[1] - p_h[1], p_r[2] - p_h[2]
+    # einsum over the transposed view: a strided contraction, added in order
+    p_rel = [r_h[0][i] * d0 + r_h[1][i] * d1 + r_h[2][i] * d2 for i in range(3)]
+    return r_rel, p_rel
+
+
+def position_error_one(r_rel: np.ndarray, p_rel, delta: float) -> list:
+    """:func:`position_error` of one pose."""
+    z = r_rel[:, 2].tolist()
+    return [p_rel[i] - delta * z[i] for i in range(3)]
+
+
+def rotation_error_one(q_e, q_h, q_r) -> list:
+    """:func:`rotation_error` of one pose (quaternions as lists)."""
+    ew, ex, ey, ez = q_e[0], -q_e[1], -q_e[2], -q_e[3]
+    hw, hx, hy, hz = q_h[0], -q_h[1], -q_h[2], -q_h[3]
+    w2, x2, y2, z2 = q_r
+    rel = [hw * w2 - hx * x2 - hy * y2 - hz * z2, hw * x2 + hx * w2 + hy * z2 - hz * y2,
+           hw * y2 - hx * z2 + hy * w2 + hz * x2, hw * z2 + hx * y2 - hy * x2 + hz * w2]
+    w2, x2, y2, z2 = rel
+    w, x, y, z = (ew * w2 - ex * x2 - ey * y2 - ez * z2, ew * x2 + ex * w2 + ey * z2 - ez * y2,
+                  ew * y2 - ex * z2 + ey * w2 + ez * x2, ew * z2 + ex * y2 - ey * x2 + ez * w2)
+    # se3.rotvec_from_quat, batched branch
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    angle = 2.0 * float(np.arctan2(s, w))
+    k = angle / s if s > 1e-12 else 2.0
+    return [k * x, k * y, k * z]
+
+
+def pose_errors_one(q_h, p_h, q_r, p_r, delta: float, e: np.ndarray, k_p: float, k) -> dict[str, float]:
+    """:func:`pose_errors` (Eq. 12) of one pose: floats."""
+    r_rel, p_rel = relative_pose_one(q_h, p_h, q_r, p_r)
+    e0, e1, e2 = position_error_one(r_rel, p_rel, delta)
+    # error_terms_batch: the contiguous dot as (a0 b0 + a2 b2) + a1 b1, the column sums (strided) in order
+    j_tran = 0.5 * k_p * ((e0 * e0 + e2 * e2) + e1 * e1)
+    el, rl = e.tolist(), r_rel.tolist()
+    cols = [el[0][i] * rl[0][i] + el[1][i] * rl[1][i] + el[2][i] * rl[2][i] for i in range(3)]
+    kl = [float(v) for v in np.broadcast_to(np.asarray(k, dtype=float), (3,))]
+    j_rot = kl[0] * (1.0 - cols[0]) + kl[1] * (1.0 - cols[1]) + kl[2] * (1.0 - cols[2])
+    cos_angle = (float(np.einsum("...ji,...ji->...", e, r_rel)) - 1.0) / 2.0
+    return {"J_tran": j_tran, "J_rot": j_rot,
+            "position_error_mm": math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) * 1e3,
+            "orientation_error_deg": float(np.degrees(np.arccos(min(max(cos_angle, -1.0), 1.0))))}

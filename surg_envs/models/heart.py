@@ -7,6 +7,8 @@ are looked up by name.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -22,6 +24,7 @@ class HeartToolPhysics:
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "tool")
         self.tool_mass = float(model.body_mass[bid])
         self.tool_inertia = model.body_inertia[bid].copy()
+        self._inertia_list = self.tool_inertia.tolist()
         q, v = int(model.jnt_qposadr[jid]), int(model.jnt_dofadr[jid])
         self._pos, self._quat = slice(q, q + 3), slice(q + 3, q + 7)
         self._vel, self._omega = slice(v, v + 3), slice(v + 3, v + 6)
@@ -49,18 +52,20 @@ class HeartToolPhysics:
         return self.data.qpos[self._quat].copy(), self.data.qpos[self._pos].copy()
 
     def tool_twist(self) -> np.ndarray:
-        """``T_r^{0,0} = (omega, p_dot - omega x p)`` in the world frame."""
+        """``T_r^{0,0} = (omega, p_dot - omega x p)`` in the world frame (:func:`tool_twist_one`: bit for bit the
+        batched :func:`tool_twist` of the native vector env)."""
         d = self.data
-        return tool_twist(d.qpos[None, self._quat], d.qpos[None, self._pos], d.qvel[None, self._omega],
-                          d.qvel[None, self._vel])[0]
+        qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
+        return np.array(tool_twist_one(qpos[self._quat], qpos[self._pos], qvel[self._omega], qvel[self._vel]))
 
     def apply_spatial_acceleration(self, acc: np.ndarray) -> None:
-        """Eq. 20 (:func:`spatial_acceleration_force`) written into ``qfrc_applied``."""
+        """Eq. 20 (:func:`spatial_acceleration_force_one`) written into ``qfrc_applied``."""
         d = self.data
-        # a batch of one: bit for bit the native vector env's force (the physics sees no rounding difference)
-        d.qfrc_applied[self._vel.start:self._omega.stop] = spatial_acceleration_force(
-            d.qpos[None, self._quat], d.qpos[None, self._pos], d.qvel[None, self._omega], d.qvel[None, self._vel],
-            np.asarray(acc, dtype=float)[None], self.tool_mass, self.tool_inertia)[0]
+        qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
+        # bit for bit the native vector env's batched force (the physics sees no rounding difference)
+        d.qfrc_applied[self._vel.start:self._omega.stop] = spatial_acceleration_force_one(
+            qpos[self._quat], qpos[self._pos], qvel[self._omega], qvel[self._vel],
+            np.asarray(acc, dtype=float).tolist(), self.tool_mass, self._inertia_list)
 
 
 def tool_twist(quat, pos, omega_b, p_dot, r=None) -> np.ndarray:
@@ -83,3 +88,51 @@ def spatial_acceleration_force(quat, pos, omega_b, p_dot, acc, mass: float, iner
     p_ddot = a + se3.cross(alpha, pos) + se3.cross(w, p_dot)
     tau = inertia * np.einsum("...ji,...j->...i", r, alpha) + se3.cross(omega_b, inertia * omega_b)
     return np.concatenate([mass * p_ddot, tau], axis=-1)
+
+
+# --- one tool, Python floats: the same IEEE operations in the same order as the batched functions above (NumPy's
+# einsum over a contiguous 3-vector adds ``(a0 b0 + a2 b2) + a1 b1``, over a strided one in order), so that the
+# single env equals the native vector env bit for bit at a fraction of the cost of a batch of one
+# (``tests/test_heart_math_one.py`` checks the equality on random inputs) ----------------------------------------
+def rot_one(quat) -> list:
+    """``se3.quat_to_mat`` of one quaternion (a list), as its batched branch computes it: rows as lists."""
+    w, x, y, z = quat
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+
+
+def matvec_one(r, v) -> list:
+    """``einsum("...ij,...j->...i", r, v)`` for one contiguous ``r`` (the order NumPy's einsum adds in)."""
+    v0, v1, v2 = v
+    return [(a * v0 + c * v2) + b * v1 for a, b, c in r]
+
+
+def cross_one(a, b) -> list:
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]
+
+
+def tool_twist_one(quat, pos, omega_b, p_dot) -> list:
+    """:func:`tool_twist` of one tool (lists of floats in, a list of 6 out)."""
+    w = matvec_one(rot_one(quat), omega_b)
+    c = cross_one(w, pos)
+    return w + [p_dot[0] - c[0], p_dot[1] - c[1], p_dot[2] - c[2]]
+
+
+def spatial_acceleration_force_one(quat, pos, omega_b, p_dot, acc, mass: float, inertia) -> list:
+    """:func:`spatial_acceleration_force` (Eq. 20) of one tool (lists of floats in, a list of 6 out)."""
+    r = rot_one(quat)
+    w = matvec_one(r, omega_b)
+    alpha, a = acc[:3], acc[3:]
+    c1, c2 = cross_one(alpha, pos), cross_one(w, p_dot)
+    al0, al1, al2 = alpha
+    # einsum("...ji,...j->...i", r, alpha): a strided contraction, added in order
+    rt_alpha = [r[0][i] * al0 + r[1][i] * al1 + r[2][i] * al2 for i in range(3)]
+    iw = [inertia[0] * omega_b[0], inertia[1] * omega_b[1], inertia[2] * omega_b[2]]
+    c3 = cross_one(omega_b, iw)
+    return ([mass * (a[i] + c1[i] + c2[i]) for i in range(3)]
+            + [inertia[i] * rt_alpha[i] + c3[i] for i in range(3)])

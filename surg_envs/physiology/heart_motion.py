@@ -11,6 +11,7 @@ Units: metres, radians; phases in [0, 1). Usable without the env.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,3 +118,65 @@ class HeartMotionModel:
         """``(q, p)`` of ``H_h^0``: ``q = q_d * q_h``, ``p = p_d + R_d p_h`` (Eq. 7)."""
         (q_d, p_d), (q_h, p_h) = self.components(phi_d, phi_h, beat_scale)
         return se3.compose_pose(q_d, p_d, q_h, p_h)
+
+    def pose_one(self, phi_d: float, phi_h: float, beat_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`pose` of one pair of phases (floats), equal bit for bit to ``pose`` of a batch holding it (the same
+        IEEE operations in the same order, the sines and cosines from the same NumPy functions) at a fraction of
+        the cost of a batch of one: the single heart env's per-step pose."""
+        comps = (self.respiratory, self.cardiac)
+        lists = getattr(self, "_lists", None)
+        if lists is None or lists[0] is not comps[0] or lists[1] is not comps[1]:
+            lists = self._lists = (*comps, [_component_lists(c) for c in comps])
+        (ld, kd), (lh, kh) = lists[2]
+        tp = 2.0 * np.pi
+        ang = [tp * phi_d * k for k in range(1, kd + 1)] + [tp * phi_h * k for k in range(1, kh + 1)]
+        cs, sn = np.cos(ang).tolist(), np.sin(ang).tolist()
+        r_d, p_d = _coords_one(ld, [c - 1.0 for c in cs[:kd]], sn[:kd], self.respiration_scale)
+        r_h, p_h = _coords_one(lh, [c - 1.0 for c in cs[kd:]], sn[kd:], self.cardiac_scale * beat_scale)
+        # quat_from_rotvec of both rotation vectors (its batched branch)
+        thetas = [math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) for r in (r_d, r_h)]
+        halves = [0.5 * th for th in thetas]
+        sh, ch = np.sin(halves).tolist(), np.cos(halves).tolist()
+        quats = []
+        for r, th, s, c in zip((r_d, r_h), thetas, sh, ch):
+            k = s / th if th > 1e-12 else 0.5 - th**2 / 48.0
+            quats.append([c, k * r[0], k * r[1], k * r[2]])
+        rest = self.rest_position.tolist()
+        p_d = [p_d[i] + rest[i] for i in range(3)]
+        (w1, x1, y1, z1), (w2, x2, y2, z2) = quats
+        q = [w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+             w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2]
+        # p_d + einsum("...ij,...j->...i", R(q_d), p_h): NumPy adds a contiguous 3-term contraction as
+        # (a0 b0 + a2 b2) + a1 b1
+        n = math.sqrt(w1 * w1 + x1 * x1 + y1 * y1 + z1 * z1)
+        w, x, y, z = w1 / n, x1 / n, y1 / n, z1 / n
+        rot = ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+               (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+               (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+        v0, v1, v2 = p_h
+        p = [p_d[i] + ((a * v0 + c * v2) + b * v1) for i, (a, b, c) in enumerate(rot)]
+        return np.array(q), np.array(p)
+
+
+def _component_lists(comp: PeriodicComponent) -> tuple:
+    """A component's coefficient tables as lists of columns (for :meth:`HeartMotionModel.pose_one`)."""
+    cols = [m.T.tolist() for m in (comp.rot_cos, comp.rot_sin, comp.pos_cos, comp.pos_sin)]
+    return cols, comp.rot_cos.shape[0]
+
+
+def _coords_one(cols, c, s, scale: float) -> tuple[list, list]:
+    """:meth:`PeriodicComponent.coords` of one phase from ``cos - 1`` and ``sin`` of its harmonics: each einsum
+    ``"...k,kj->...j"`` is a strided contraction that NumPy adds in order, from 0."""
+    out = []
+    for m_c, m_s in ((cols[0], cols[1]), (cols[2], cols[3])):
+        v = []
+        for col_c, col_s in zip(m_c, m_s):
+            a = 0.0
+            for ck, mk in zip(c, col_c):
+                a += ck * mk
+            b = 0.0
+            for sk, mk in zip(s, col_s):
+                b += sk * mk
+            v.append((a + b) * scale)
+        out.append(v)
+    return out[0], out[1]

@@ -241,10 +241,10 @@ class HeartSignals:
         """True ``(quat, pos)`` of the area of interest at time ``t``."""
         if self.recording is not None:
             return self.recording.pose_at(t)
-        # evaluated as a batch of one: bit for bit what the native vector env computes for this episode
-        q, p = self.motion.pose(np.atleast_1d(self.breaths.phase(t)), np.atleast_1d(self.beats.phase(t)),
-                                np.atleast_1d(self.beats.amplitude(t)))
-        return q[0], p[0]
+        t = float(t)
+        phi_h, k = self.beats.phase_index(t)
+        # HeartMotionModel.pose_one: bit for bit what the native vector env computes for this episode
+        return self.motion.pose_one(self.breaths.phase_index(t)[0], phi_h, float(self.beats.amplitudes[k]))
 
     def twist(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """True twist ``T_h^{0,0}`` and its time derivative: analytic for a spline-replayed recording, else by

@@ -41,15 +41,26 @@ class CycleSchedule:
         self.amplitudes = np.ones(starts.size) if amplitudes is None else np.asarray(amplitudes, dtype=float)
 
     def index(self, t):
+        if type(t) is float:  # the single envs' per-step query: the same look-up without NumPy's dispatch
+            return min(max(int(self.starts.searchsorted(t, "right")) - 1, 0), self.starts.size - 2)
         k = np.searchsorted(self.starts, t, side="right") - 1
         if np.ndim(k) == 0:
             return min(max(int(k), 0), self.starts.size - 2)
         return np.clip(k, 0, self.starts.size - 2)
 
     def phase(self, t):
+        if type(t) is float:
+            return self.phase_index(t)[0]
         k = self.index(t)
         t0, t1 = self.starts[k], self.starts[k + 1]
         return ramp_phase(t, t0, t1 - t0, CYCLE_PHASE_TOP)
+
+    def phase_index(self, t: float) -> tuple[float, int]:
+        """``(phase(t), index(t))`` of one time (a float), from one look-up (:func:`ramp_phase`'s scalar
+        branch)."""
+        k = self.index(t)
+        t0, t1 = float(self.starts[k]), float(self.starts[k + 1])
+        return min(max((t - t0) / (t1 - t0), 0.0), CYCLE_PHASE_TOP), k
 
     def amplitude(self, t) -> np.ndarray:
         return self.amplitudes[self.index(t)]
