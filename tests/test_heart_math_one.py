@@ -4,8 +4,11 @@ batch of one and of a larger batch."""
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
+
+import surg_envs  # noqa: F401
 
 from surg_envs.envs import heart_math as hm
 from surg_envs.geometry import se3
@@ -13,6 +16,10 @@ from surg_envs.models import heart as mh
 from surg_envs.physiology.heart_motion import HeartMotionModel, PeriodicComponent, respiratory_default
 
 N = 400
+# the one-row forms hard-code this NumPy build's summation order; where it differs the env falls back to batches
+# of one (checked below), and these exact comparisons do not apply
+exact_here = pytest.mark.skipif(not hm.one_row_forms_exact(), reason="this NumPy adds small contractions in another "
+                                "order: the single heart env evaluates batches of one (slower, still exact)")
 
 
 def _quats(rng, n):
@@ -26,6 +33,7 @@ def _same(a, b):
     np.testing.assert_array_equal(a, b)
 
 
+@exact_here
 def test_tool_force_and_twist_one_equal_batched():
     rng = np.random.default_rng(0)
     q, p, w, v = _quats(rng, N), rng.normal(size=(N, 3)), rng.normal(size=(N, 3)) * 5, rng.normal(size=(N, 3))
@@ -42,6 +50,7 @@ def test_tool_force_and_twist_one_equal_batched():
         _same(mh.tool_twist_one(*args), twist[i])
 
 
+@exact_here
 def test_pose_errors_one_equal_batched():
     rng = np.random.default_rng(1)
     q_h, q_r, q_e = _quats(rng, N), _quats(rng, N), se3.mat_to_quat(se3.quat_to_mat(_quats(rng, N)))
@@ -68,6 +77,7 @@ def test_pose_errors_one_equal_batched():
         _same(hm.rotation_error_one(q_e[i].tolist(), q_h[i].tolist(), q_r[i].tolist()), rot[i])
 
 
+@exact_here
 @pytest.mark.parametrize("scales", [(1.0, 1.0, 1.0), (0.0, 2.5, 3.0)])
 def test_heart_pose_one_equals_batched(scales):
     resp = respiratory_default()
@@ -84,3 +94,34 @@ def test_heart_pose_one_equals_batched(scales):
         qb, pb = model.pose(phi_d[i:i + 1], phi_h[i:i + 1], amp[i:i + 1])
         _same(q1, qb[0])
         _same(p1, pb[0])
+
+
+def test_the_probe_detects_another_summation_order(monkeypatch):
+    """``one_row_forms_exact`` (what the env uses to choose) notices a one-row form that adds in another order."""
+    monkeypatch.setattr(mh, "matvec_one", lambda r, v: [a * v[0] + b * v[1] + c * v[2] for a, b, c in r])
+    assert not hm.one_row_forms_exact.__wrapped__()
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"action_mode": "twist", "privileged": True, "sensing_latency_s": 0.02,
+                                         "reference_schedule": "fig4", "horizon_s": 8.0}])
+def test_single_env_fallback_to_batches_of_one_is_identical(monkeypatch, kwargs):
+    """The env with the one-row forms and with batches of one (the fallback) gives the same trajectory bit for
+    bit (random out-of-range actions: collisions, runaways, resets)."""
+    actions = np.random.default_rng(3).uniform(-1.3, 1.3, (250, 6))
+
+    def run():
+        env = gym.make("SurgEnvs/BeatingHeart-v2", **kwargs).unwrapped
+        out = [env.reset(seed=5)[0]]
+        for a in actions:
+            obs, r, te, tr, info = env.step(a)
+            out += [obs, [r, info["J"], info["orientation_error_deg"], te, tr], info["true_heart_pos"]]
+            if te or tr:
+                out.append(env.reset()[0])
+        return env, np.concatenate([np.ravel(np.asarray(x, dtype=float)) for x in out])
+
+    env, fast = run()
+    assert env._one_row == hm.one_row_forms_exact()
+    monkeypatch.setattr(hm, "one_row_forms_exact", lambda: False)
+    env, slow = run()
+    assert not env._one_row and not env.physics.one_row and not env.signals.one_row
+    np.testing.assert_array_equal(fast, slow)

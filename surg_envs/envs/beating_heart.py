@@ -293,6 +293,8 @@ class BeatingHeartEnv(MujocoTaskEnv):
 
     def _bind(self) -> None:
         self.physics = HeartToolPhysics(self.model, self.data)
+        # the one-row forms of the batched heart maths where they are exact on this machine (else batches of one)
+        self._one_row = self.physics.one_row = self.signals.one_row = hm.one_row_forms_exact()
 
     @property
     def recording(self):
@@ -420,10 +422,15 @@ class BeatingHeartEnv(MujocoTaskEnv):
         phi_d, phi_h = sig.phases(t)[2:]
         # relative errors of Eq. 12 from the measured heart pose (one-row forms of the vector env's batched
         # functions, bit for bit)
-        ql_m, ql_r = q_m.tolist(), q_r.tolist()
-        r_rel, p_rel = hm.relative_pose_one(ql_m, p_m.tolist(), ql_r, p_r.tolist())
-        pos_err = hm.position_error_one(r_rel, p_rel, self._delta)
-        rot_err = hm.rotation_error_one(self._e_quat.tolist(), ql_m, ql_r)
+        if self._one_row:
+            ql_m, ql_r = q_m.tolist(), q_r.tolist()
+            r_rel, p_rel = hm.relative_pose_one(ql_m, p_m.tolist(), ql_r, p_r.tolist())
+            pos_err = hm.position_error_one(r_rel, p_rel, self._delta)
+            rot_err = hm.rotation_error_one(self._e_quat.tolist(), ql_m, ql_r)
+        else:
+            r_rel, p_rel = hm.relative_pose(q_m[None], p_m[None], q_r[None], p_r[None])
+            pos_err = hm.position_error(r_rel, p_rel, self._delta)[0]
+            rot_err = hm.rotation_error(self._e_quat[None], q_m[None], q_r[None])[0]
         parts = [p_m, se3.quat_canonical(q_m), p_r, se3.quat_canonical(q_r), self.physics.tool_twist(),
                  [self._delta], self._e_quat, [math.sin(2 * math.pi * phi_d), math.cos(2 * math.pi * phi_d)],
                  [math.sin(2 * math.pi * phi_h), math.cos(2 * math.pi * phi_h)], [sig.ecg_at(t)], pos_err, rot_err]
@@ -439,8 +446,12 @@ class BeatingHeartEnv(MujocoTaskEnv):
         t = float(self.data.time)
         q_h, p_h = self._heart_now
         q_r, p_r = self.physics.tool_pose()
-        err = hm.pose_errors_one(q_h.tolist(), p_h.tolist(), q_r.tolist(), p_r.tolist(), self._delta, self._e, K_P,
-                                 self._k_rot)  # Eq. 12, hm.pose_errors of one row
+        if self._one_row:  # Eq. 12
+            err = hm.pose_errors_one(q_h.tolist(), p_h.tolist(), q_r.tolist(), p_r.tolist(), self._delta, self._e,
+                                     K_P, self._k_rot)
+        else:
+            err = {k: v[0] for k, v in hm.pose_errors(q_h[None], p_h[None], q_r[None], p_r[None], self._delta, self._e,
+                                                      K_P, self._k_rot).items()}
         phi_d, phi_h, obs_d, obs_h = self.signals.phases(t)
         extra = {}
         rec = self.signals.recording

@@ -5,11 +5,14 @@ apart. Shapes: quaternions ``(..., 4)`` (w, x, y, z), positions ``(..., 3)``, ro
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
 from surg_envs.geometry import se3
+from surg_envs.models import heart as tool
+from surg_envs.physiology.heart_motion import HeartMotionModel
 from surg_envs.tasks.heart_pose_cost import error_terms_batch
 
 DEG = math.pi / 180.0
@@ -131,9 +134,42 @@ def pose_errors_one(q_h, p_h, q_r, p_r, delta: float, e: np.ndarray, k_p: float,
     j_tran = 0.5 * k_p * ((e0 * e0 + e2 * e2) + e1 * e1)
     el, rl = e.tolist(), r_rel.tolist()
     cols = [el[0][i] * rl[0][i] + el[1][i] * rl[1][i] + el[2][i] * rl[2][i] for i in range(3)]
-    kl = [float(v) for v in np.broadcast_to(np.asarray(k, dtype=float), (3,))]
+    kl = np.broadcast_to(np.asarray(k, dtype=float), (3,)).tolist()
     j_rot = kl[0] * (1.0 - cols[0]) + kl[1] * (1.0 - cols[1]) + kl[2] * (1.0 - cols[2])
     cos_angle = (float(np.einsum("...ji,...ji->...", e, r_rel)) - 1.0) / 2.0
     return {"J_tran": j_tran, "J_rot": j_rot,
             "position_error_mm": math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) * 1e3,
             "orientation_error_deg": float(np.degrees(np.arccos(min(max(cos_angle, -1.0), 1.0))))}
+
+
+@functools.cache
+def one_row_forms_exact() -> bool:
+    """Whether the one-row forms (``*_one`` here, in ``models/heart.py`` and :meth:`HeartMotionModel.pose_one`)
+    equal the batched functions bit for bit on this machine: they hard-code the order in which this NumPy build
+    adds small contractions (einsum), so they are compared once per process on 64 random rows (a different order
+    shows on about a third of them); where they differ the single env evaluates batches of one instead (slower, and
+    equal to the batched values too)."""
+    rng = np.random.default_rng(20261216)
+    n = 64
+    q = rng.normal(size=(4, n, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    p, w, v = rng.normal(size=(3, n, 3)) * [[[0.1]], [[5.0]], [[1.0]]]
+    acc, inertia = rng.uniform(-50, 50, (n, 6)), np.array([1e-5, 2e-5, 3e-5])
+    e = se3.quat_to_mat(q[2])
+    delta, phases = rng.uniform(0, 0.05, n), rng.uniform(0, 1, (3, n))
+    model = HeartMotionModel()
+    force = tool.spatial_acceleration_force(q[0], p, w, v, acc, 0.05, inertia)
+    twist = tool.tool_twist(q[0], p, w, v)
+    q_heart, p_heart = model.pose(phases[0], phases[1], 0.5 + phases[2])
+    rot = rotation_error(q[3], q[1], q[0])
+    for i in range(n):
+        args = (q[0, i].tolist(), p[i].tolist(), w[i].tolist(), v[i].tolist())
+        one = pose_errors_one(q[1, i].tolist(), v[i].tolist(), *args[:2], float(delta[i]), e[i], 1e6, 2.0)
+        batch = pose_errors(q[1, i:i + 1], v[i:i + 1], q[0, i:i + 1], p[i:i + 1], delta[i:i + 1], e[i], 1e6, 2.0)
+        q1, p1 = model.pose_one(float(phases[0, i]), float(phases[1, i]), float(0.5 + phases[2, i]))
+        if (tool.spatial_acceleration_force_one(*args, acc[i].tolist(), 0.05, inertia.tolist()) != force[i].tolist()
+                or tool.tool_twist_one(*args) != twist[i].tolist() or any(one[k] != batch[k][0] for k in one)
+                or q1.tolist() != q_heart[i].tolist() or p1.tolist() != p_heart[i].tolist()
+                or rotation_error_one(q[3, i].tolist(), q[1, i].tolist(), args[0]) != rot[i].tolist()):
+            return False
+    return True

@@ -51,21 +51,36 @@ class HeartToolPhysics:
         """``(quat, pos)`` of the tool frame in the world."""
         return self.data.qpos[self._quat].copy(), self.data.qpos[self._pos].copy()
 
+    #: evaluate the tool's twist and force by the one-row forms (:func:`tool_twist_one`,
+    #: :func:`spatial_acceleration_force_one`); False: as batches of one of the batched functions (both equal the
+    #: native vector env's batched values bit for bit; the env sets False where this machine's NumPy adds in
+    #: another order than the one-row forms assume, ``heart_math.one_row_forms_exact``)
+    one_row = True
+
     def tool_twist(self) -> np.ndarray:
-        """``T_r^{0,0} = (omega, p_dot - omega x p)`` in the world frame (:func:`tool_twist_one`: bit for bit the
-        batched :func:`tool_twist` of the native vector env)."""
+        """``T_r^{0,0} = (omega, p_dot - omega x p)`` in the world frame (bit for bit the batched
+        :func:`tool_twist` of the native vector env)."""
         d = self.data
-        qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
-        return np.array(tool_twist_one(qpos[self._quat], qpos[self._pos], qvel[self._omega], qvel[self._vel]))
+        if self.one_row:
+            qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
+            return np.array(tool_twist_one(qpos[self._quat], qpos[self._pos], qvel[self._omega], qvel[self._vel]))
+        return tool_twist(d.qpos[None, self._quat], d.qpos[None, self._pos], d.qvel[None, self._omega],
+                          d.qvel[None, self._vel])[0]
 
     def apply_spatial_acceleration(self, acc: np.ndarray) -> None:
-        """Eq. 20 (:func:`spatial_acceleration_force_one`) written into ``qfrc_applied``."""
+        """Eq. 20 (:func:`spatial_acceleration_force`) written into ``qfrc_applied``."""
         d = self.data
-        qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
         # bit for bit the native vector env's batched force (the physics sees no rounding difference)
-        d.qfrc_applied[self._vel.start:self._omega.stop] = spatial_acceleration_force_one(
-            qpos[self._quat], qpos[self._pos], qvel[self._omega], qvel[self._vel],
-            np.asarray(acc, dtype=float).tolist(), self.tool_mass, self._inertia_list)
+        if self.one_row:
+            qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
+            force = spatial_acceleration_force_one(qpos[self._quat], qpos[self._pos], qvel[self._omega],
+                                                   qvel[self._vel], np.asarray(acc, dtype=float).tolist(),
+                                                   self.tool_mass, self._inertia_list)
+        else:
+            force = spatial_acceleration_force(
+                d.qpos[None, self._quat], d.qpos[None, self._pos], d.qvel[None, self._omega],
+                d.qvel[None, self._vel], np.asarray(acc, dtype=float)[None], self.tool_mass, self.tool_inertia)[0]
+        d.qfrc_applied[self._vel.start:self._omega.stop] = force
 
 
 def tool_twist(quat, pos, omega_b, p_dot, r=None) -> np.ndarray:

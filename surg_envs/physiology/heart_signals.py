@@ -237,14 +237,22 @@ class HeartSignals:
             cache = self._cache = (t, *self.true_phases(t), *self.observed_phases(t))
         return cache[1:]
 
+    #: the synthetic pose by :meth:`HeartMotionModel.pose_one` (else a batch of one of :meth:`HeartMotionModel.pose`)
+    one_row = True
+
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """True ``(quat, pos)`` of the area of interest at time ``t``."""
         if self.recording is not None:
             return self.recording.pose_at(t)
         t = float(t)
         phi_h, k = self.beats.phase_index(t)
-        # HeartMotionModel.pose_one: bit for bit what the native vector env computes for this episode
-        return self.motion.pose_one(self.breaths.phase_index(t)[0], phi_h, float(self.beats.amplitudes[k]))
+        phi_d, amp = self.breaths.phase_index(t)[0], float(self.beats.amplitudes[k])
+        # bit for bit what the native vector env computes for this episode: HeartMotionModel.pose_one, or a batch
+        # of one where this machine's NumPy adds in another order (``one_row``)
+        if self.one_row:
+            return self.motion.pose_one(phi_d, phi_h, amp)
+        q, p = self.motion.pose(np.atleast_1d(phi_d), np.atleast_1d(phi_h), np.atleast_1d(amp))
+        return q[0], p[0]
 
     def twist(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """True twist ``T_h^{0,0}`` and its time derivative: analytic for a spline-replayed recording, else by
