@@ -134,7 +134,7 @@ def pose_errors_one(q_h, p_h, q_r, p_r, delta: float, e: np.ndarray, k_p: float,
     j_tran = 0.5 * k_p * ((e0 * e0 + e2 * e2) + e1 * e1)
     el, rl = e.tolist(), r_rel.tolist()
     cols = [el[0][i] * rl[0][i] + el[1][i] * rl[1][i] + el[2][i] * rl[2][i] for i in range(3)]
-    kl = np.broadcast_to(np.asarray(k, dtype=float), (3,)).tolist()
+    kl = k.tolist() if type(k) is np.ndarray and k.shape == (3,) else np.broadcast_to(np.asarray(k, float), 3).tolist()
     j_rot = kl[0] * (1.0 - cols[0]) + kl[1] * (1.0 - cols[1]) + kl[2] * (1.0 - cols[2])
     cos_angle = (float(np.einsum("...ji,...ji->...", e, r_rel)) - 1.0) / 2.0
     return {"J_tran": j_tran, "J_rot": j_rot,
