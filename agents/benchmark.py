@@ -13,7 +13,7 @@ import numpy as np
 
 from agents.run_files import RunError, read_run
 from agents.stats import add_statistics, attach_curve_bands, draw_bands
-from agents.train import learning_curve, train
+from agents.train import evaluation_env_kwargs, learning_curve, train
 from agents.zoo_config import ConfigError, load_budget, load_hyperparameters
 from baselines import registry
 from surg_envs.evaluation import aggregate, evaluate
@@ -45,7 +45,7 @@ def _evaluate_run(env_id, run_dir, episodes, progress):
                          env_id=env_id)
 
     return evaluate(env_id, factory, episodes=episodes, seed=EVAL_SEED, policy_name=f"sb3:{run_dir}",
-                    progress=progress, keep_traces=0)
+                    env_kwargs=evaluation_env_kwargs(read_run(run_dir)), progress=progress, keep_traces=0)
 
 
 def _train_or_reuse(env_id, algo, seed, steps, run_dir, overwrite, progress, log) -> dict:
@@ -95,7 +95,9 @@ def run_benchmark(envs, algos, *, seeds: int = 5, budget: str = "small", out_dir
     log = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
     runner = make_executor(executor, log, address)  # a bad executor or unreachable address fails before any work
     os.makedirs(out_dir, exist_ok=True)
-    results = {"created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "budget": budget,
+    # --timesteps replaces the budget: the record says so rather than naming a budget that was not used
+    results = {"created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+               "budget": budget if timesteps is None else f"{timesteps:,} steps (--timesteps)",
                "seeds": seeds, "episodes": episodes, "versions": package_versions(), "machine": machine_info(),
                "envs": {}}
     for env_id in envs:

@@ -1,16 +1,21 @@
-# SAC hyperparameters per env, rl-baselines3-zoo format (see ppo.yml).
+# SAC hyperparameters per env, rl-baselines3-zoo format (see ppo.yml). Trocar, clamping and suction rows:
+# train_freq 8 / gradient_steps 2, one update of 2 gradient steps every 8 env steps (4x fewer gradient steps than
+# SB3's default 1 / 1).
 SurgEnvs/TrocarTeleop-v0: &trocar_teleop
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
   normalize: true
   learning_starts: 1000
   buffer_size: 300000
-  batch_size: 256
+  batch_size: 512
   gamma: 0.99
   tau: 0.005
   learning_rate: !!float 3e-4
-  train_freq: 1
-  gradient_steps: 1
+  train_freq: 8
+  gradient_steps: 2
+  # entropy coefficient learnt from 0.01 instead of SB3's 1.0: with rewards of order one per step a start at 1.0
+  # keeps the policy near-random for the whole small budget (measured: README "Off-policy update schedules")
+  ent_coef: 'auto_0.01'
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 # v1 trains with the same hyperparameters
@@ -30,38 +35,44 @@ SurgEnvs/BeatingHeart-v0: &beating_heart
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[128, 128])"
 
-SurgEnvs/CleaningSuction-v0:
+SurgEnvs/CleaningSuction-v0: &cleaning_suction
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   normalize: true
-  learning_starts: 2000
+  learning_starts: 1000
   buffer_size: 500000
   batch_size: 256
   gamma: 0.995
   tau: 0.005
   learning_rate: !!float 3e-4
-  train_freq: 1
-  gradient_steps: 1
+  train_freq: 8
+  gradient_steps: 2
   policy_kwargs: "dict(net_arch=[256, 256])"
 
 # v1 changes how recordings and ECGs are read, not the default task: the same hyperparameters
 SurgEnvs/BeatingHeart-v1: *beating_heart
 
 # VesselClamping: features observation (default obs_mode); pixels: configs/agents/pixels/sac.yml
-SurgEnvs/VesselClamping-v0:
+SurgEnvs/VesselClamping-v0: &vessel_clamping
   n_timesteps: !!float 5e5
   policy: 'MlpPolicy'
   normalize: true
-  learning_starts: 2000
+  learning_starts: 1000
   buffer_size: 500000
   batch_size: 256
   gamma: 0.995
   tau: 0.005
   learning_rate: !!float 3e-4
-  train_freq: 1
-  gradient_steps: 1
+  train_freq: 8
+  gradient_steps: 2
   policy_kwargs: "dict(net_arch=[128, 128])"
 
 # v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task"
 SurgEnvs/BeatingHeart-v2: *beating_heart
 SurgEnvs/BeatingHeart-v3: *beating_heart  # v2 with the harmonic phases from motion (same learning problem without a recording)
+
+# v1 changes the liquid's flow constants, not the task or its spaces: the same hyperparameters
+SurgEnvs/CleaningSuction-v1: *cleaning_suction
+
+# v1 (the vessel on the organ, a clamp must hold it): the same hyperparameters
+SurgEnvs/VesselClamping-v1: *vessel_clamping

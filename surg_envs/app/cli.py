@@ -190,6 +190,11 @@ def cmd_evaluate(args) -> int:
     factory = policy_factory(policy, env_id, policy_kwargs)
     if not policy.startswith("sb3:"):
         env_kwargs = {**registry.env_kwargs_for(policy, env_id), **env_kwargs}
+    else:  # a trained agent: the env kwargs it was trained and is evaluated with (run.json), --env-kwargs win
+        from agents.sb3_policy import read_policy_run
+        from agents.train import evaluation_env_kwargs
+
+        env_kwargs = {**evaluation_env_kwargs(read_policy_run(policy[4:])), **env_kwargs}
     try:
         result = evaluate(env_id, factory, episodes=args.episodes, seed=args.seed, env_kwargs=env_kwargs,
                           policy_name=policy, progress=not args.quiet)
@@ -296,8 +301,10 @@ def cmd_train(args) -> int:
         return 0
     extra = ""
     if info["timesteps_done"] != info["target_timesteps"]:
-        extra = (f" (target {info['target_timesteps']:,}: {info['algo']} trains whole rollouts of n_steps x n_envs "
-                 f"steps, so it stops at the first rollout boundary past the target)")
+        unit = ("whole rollouts of n_steps x n_envs steps" if info["algo"] in ("ppo", "a2c", "recurrentppo")
+                else "in blocks of train_freq x n_envs steps")
+        extra = (f" (target {info['target_timesteps']:,}: {info['algo']} collects {unit}, so it stops at the first "
+                 f"boundary past the target)")
     print(f"trained {info['algo']} on {info['env_id']} for {info['timesteps_done']:,} steps{extra} in "
           f"{info['wall_time_s']:.1f} s ({info.get('steps_per_s', 0.0):,.0f} steps/s) on {info.get('device', 'cpu')}: "
           f"{info['run_dir']}")
