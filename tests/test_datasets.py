@@ -39,7 +39,8 @@ def test_collect_records_a_replayable_dataset_with_metadata(row, minari_dir, cap
     assert (minari_dir / ds_id).is_dir()
     ds = minari.load_dataset(ds_id)
     assert ds.total_episodes == 2 and ds.spec.env_spec.id == row.id
-    full = {**gym.spec(row.id).kwargs, **SHORT}  # the row's registered kwargs and the user's
+    # the row's registered kwargs and the user's, as the dataset's JSON stores them (tuples come back as lists)
+    full = json.loads(json.dumps({**gym.spec(row.id).kwargs, **SHORT}))
     assert ds.spec.env_spec.kwargs == full
     meta = surg_envs_metadata(ds)
     assert meta["policy"]["name"] == policy and isinstance(meta["policy"]["params"], dict)
