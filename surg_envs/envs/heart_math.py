@@ -77,22 +77,14 @@ def reference_stage(schedule: str, t) -> tuple[np.ndarray, np.ndarray]:
 
 # --- one env, Python floats: the batched functions above for a batch of one, bit for bit (the same IEEE operations
 # in the same order; the matrix product and the trace by the same NumPy calls, the arc functions from NumPy), at a
-# fraction of the cost of NumPy on arrays of one row; ``tests/test_heart_math_one.py`` checks the equality ---------
-def _rot_rows(q) -> list:
-    """``se3.quat_to_mat`` (batched branch) of one quaternion given as a list: rows as lists."""
-    w, x, y, z = q
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+# fraction of the cost of NumPy on arrays of one row; ``tests/test_heart_math_one.py`` checks the equality; the rotation of one quaternion is ``surg_envs.models.heart.rot_one`` -------------------------
 
 
 def relative_pose_one(q_h, p_h, q_r, p_r) -> tuple[np.ndarray, list]:
     """:func:`relative_pose` of one pair of poses: ``(R_r^h (3, 3) array, p_r^h list)``."""
-    r_h = _rot_rows(q_h)
+    r_h = tool.rot_one(q_h)
     rt = np.array(r_h).T
-    r_rel = rt @ np.array(_rot_rows(q_r))
+    r_rel = rt @ np.array(tool.rot_one(q_r))
     d0, d1, d2 = p_r[0] - p_h[0], p_r[1] - p_h[1], p_r[2] - p_h[2]
     # einsum over the transposed view: a strided contraction, added in order
     p_rel = [r_h[0][i] * d0 + r_h[1][i] * d1 + r_h[2][i] * d2 for i in range(3)]
