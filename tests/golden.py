@@ -8,7 +8,8 @@ floor for quantities that are solver round-off by nature, ``GOLDEN_ABS_FLOOR``).
 survive dependency upgrades: measured, MuJoCo 4.0.1 -> 4.1.0 and a NumPy upgrade move observations by up to ~1e-7
 (a float32 ulp), rewards by 1 ulp and contact forces of ~1e-4 N by ~1e-9 N; the trocar closure error, itself
 solver noise at ~1e-9 m, changes entirely. A behaviour change of an env (a gain, a limit, a model parameter)
-moves them by orders of magnitude more (``test_golden_tolerance_catches_a_behaviour_change``). A deliberate change of an env's behaviour gets a new ``-vN``
+moves them by orders of magnitude more (``test_golden_tolerance_catches_a_behaviour_change``).
+A deliberate change of an env's behaviour gets a new ``-vN``
 id and a new golden file; the old file is never re-recorded.
 
 Record (only for a new id): ``python -m tests.golden SurgEnvs/Name-vN``.

@@ -77,7 +77,8 @@ def reference_stage(schedule: str, t) -> tuple[np.ndarray, np.ndarray]:
 
 # --- one env, Python floats: the batched functions above for a batch of one, bit for bit (the same IEEE operations
 # in the same order; the matrix product and the trace by the same NumPy calls, the arc functions from NumPy), at a
-# fraction of the cost of NumPy on arrays of one row; ``tests/test_heart_math_one.py`` checks the equality; the rotation of one quaternion is ``surg_envs.models.heart.rot_one`` -------------------------
+# fraction of the cost of NumPy on arrays of one row; ``tests/test_heart_math_one.py`` checks the equality; the
+# rotation of one quaternion is ``surg_envs.models.heart.rot_one`` ---------------------------------------------------
 
 
 def relative_pose_one(q_h, p_h, q_r, p_r) -> tuple[np.ndarray, list]:

@@ -94,7 +94,8 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
                              "or ecg use make_beating_heart_vector_env (the SyncVectorEnv fallback)")
         if t.obs_mode != "full" or t.action_mode == "origin_twist":
             raise ValueError("the native BeatingHeart vector env takes obs_mode='full' and action_mode 'acceleration' "
-                             "or 'twist'; for the others use make_beating_heart_vector_env (the SyncVectorEnv fallback)")
+                             "or 'twist'; for the others use make_beating_heart_vector_env (the SyncVectorEnv "
+                             "fallback)")
         self._init_base(n, mode, t.layout.size)
         self.single_observation_space = t.observation_space
         self.single_action_space = t.action_space
