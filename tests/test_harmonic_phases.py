@@ -86,20 +86,12 @@ def test_estimator_beats_feedback_on_an_in_vivo_like_track():
     """Breathing (0.25 Hz) and heartbeat (1.2 Hz), 4 deforming points, 25 Hz, tracker noise, no ECG, no ventilator:
     with v3's phases from motion the estimating policy feeds forward from ~14 s and beats feedback over the
     episode, without colliding (on v2, with the v1 phases, breathing is found late and the gate stays shut)."""
-    from baselines import registry
-    from surg_envs.evaluation import evaluate
+    from tests.test_heart_recordings import feedback_and_estimator_on
 
     tr = synthesize_surface_tracks(np.random.default_rng(6), duration_s=22.0, heart_rate_hz=1.2, resp_rate_hz=0.25)
-    rec = {"t": tr.t, "points": tr.points}
-    rms, ret = {}, {}
-    for name in ("heart_feedback", "duindam_sastry"):
-        res = evaluate(V3, lambda env, n=name: registry.policy_for(env, n), episodes=1,
-                       env_kwargs={"heart_recording": rec, "horizon_s": float(tr.t[-1])}, progress=False,
-                       keep_traces=0)
-        m = res["per_episode"][0]["metrics"]
-        assert not m["collided"] and m["survived_fraction"] == pytest.approx(1.0, abs=0.01), (name, m)
-        rms[name] = m["rms_position_error_mm"]
-        ret[name] = m["episode_return"]
+    metrics = feedback_and_estimator_on(V3, tr)
+    rms = {name: m["rms_position_error_mm"] for name, m in metrics.items()}
+    ret = {name: m["episode_return"] for name, m in metrics.items()}
     assert rms["duindam_sastry"] < 0.85 * rms["heart_feedback"], rms  # measured 0.80 (v2: 0.95)
     # the reward counts the orientation too: the fitted one is used only where it beats the measured one
     assert ret["duindam_sastry"] > ret["heart_feedback"], ret  # measured -689 vs -867 (rotation_gate=False: -935)

@@ -219,13 +219,21 @@ def test_estimator_beats_feedback_on_the_phantom():
     """Cardiac phase from motion (~0.04 cycle rms error) refined against the fitted shape (phase tracking): the
     estimating policy beats feedback on a 20 s phantom (feed-forward from ~7 s), without colliding."""
     tr = _tracks(5, duration_s=20.0, respiration=False, heart_rate_hz=1.5)
-    rec = {"t": tr.t, "points": tr.points}
-    rms = {}
-    for name in ("heart_feedback", "duindam_sastry"):
-        res = evaluate(V1, lambda env, n=name: registry.policy_for(env, n), episodes=1,
-                       env_kwargs={"heart_recording": rec, "horizon_s": float(tr.t[-1])}, progress=False,
+    metrics = feedback_and_estimator_on(V1, tr)
+    rms = {name: m["rms_position_error_mm"] for name, m in metrics.items()}
+    assert rms["duindam_sastry"] < 0.8 * rms["heart_feedback"], rms
+
+
+def feedback_and_estimator_on(env_id, tracks, names=("heart_feedback", "duindam_sastry")):
+    """One episode of each policy on the recording ``tracks`` to its end; asserts each ran to the horizon without
+    colliding and returns ``name -> metrics``."""
+    rec = {"t": tracks.t, "points": tracks.points}
+    out = {}
+    for name in names:
+        res = evaluate(env_id, lambda env, n=name: registry.policy_for(env, n), episodes=1,
+                       env_kwargs={"heart_recording": rec, "horizon_s": float(tracks.t[-1])}, progress=False,
                        keep_traces=0)
         m = res["per_episode"][0]["metrics"]
         assert not m["collided"] and m["survived_fraction"] == pytest.approx(1.0, abs=0.01), (name, m)
-        rms[name] = m["rms_position_error_mm"]
-    assert rms["duindam_sastry"] < 0.8 * rms["heart_feedback"], rms
+        out[name] = m
+    return out
