@@ -28,8 +28,6 @@ def test_rollout_matches_golden(env_id, name, seed):
     missing = sorted(set(expected) - set(got))
     assert not missing, f"recorded entries disappeared: {missing}"
     for key, want in expected.items():
-        if key.startswith("meta/"):
-            continue
         have = got[key]
         if key.startswith("info."):
             # an info key may be added later (e.g. at reset, where it was absent, recorded as NaN): compare
