@@ -2,7 +2,8 @@
 
 Each episode is drawn by the single env's own code (:meth:`HeartSignals.reset` with that env's generator) and
 loaded row by row: breath and beat start times, beat amplitudes and the monitor's R-peak and detection times as
-``(N, K)`` rows padded with ``inf``, the ECG samples as ``(N, M)`` on the shared sample grid. Queries take the
+``(N, K)`` rows padded with ``inf``, the ECG samples as ``(N, M)`` on the shared sample grid (the simulated ECG and
+its R peaks as far as they are computed: they are extended when a query reaches later times). Queries take the
 envs' rows ``idx`` and one time per row, and evaluate the same functions the single env's objects call
 (``timing.ramp_phase``, ``ecg.monitor_phases``, ``HeartMotionModel.pose`` (Eq. 7), ``twist_by_central_differences``),
 with exact batched equivalents of their ``searchsorted`` look-ups.
@@ -58,22 +59,43 @@ class BatchHeartSignals:
         self.ecg_t: np.ndarray | None = None
         self.ecg: np.ndarray | None = None
         self.num_envs = num_envs
+        self._sims: list = [None] * num_envs
+        self.valid_until = np.full(num_envs, -np.inf)
 
     def load(self, i: int, sig: HeartSignals) -> None:
-        """Copy episode ``i``'s signals (after ``sig.reset(rng)``)."""
+        """Copy episode ``i``'s signals (after ``sig.reset(rng)``). The simulated ECG and its R peaks are computed
+        lazily (:class:`~surg_envs.physiology.ecg.SimulatedEcg`): the rows hold what is computed so far and are
+        extended when a query reaches ``valid_until`` (:meth:`_extend`)."""
         if not is_synthetic(sig):
             raise ValueError("BatchHeartSignals holds synthetic signals only (no recording, no supplied ECG)")
         self.breaths.set(i, sig.breaths.starts)
         self.beats.set(i, sig.beats.starts)
         self.beat_amplitudes.set(i, sig.beats.amplitudes)
-        self.peaks.set(i, sig.monitor.peak_times)
-        self.detections.set(i, sig.monitor.detect_times)
+        sim = sig.simulated_ecg
         if self.ecg_t is None:
-            self.ecg_t = sig.ecg_t.copy()
-            self.ecg = np.zeros((self.num_envs, sig.ecg_t.size))
-        elif sig.ecg_t.size != self.ecg_t.size or not np.array_equal(sig.ecg_t, self.ecg_t):
+            self.ecg_t = sim.t.copy()
+            self.ecg = np.zeros((self.num_envs, sim.t.size))
+        elif sim.t.size != self.ecg_t.size or not np.array_equal(sim.t, self.ecg_t):
             raise ValueError("the simulated ECGs of a batch must share one sample grid")
-        self.ecg[i] = sig.ecg
+        self._sims[i] = sim
+        self._copy(i)
+
+    def _copy(self, i: int) -> None:
+        sim = self._sims[i]
+        peaks = sim.detector.peaks
+        self.peaks.set(i, sim.t[peaks])
+        self.detections.set(i, sim.t[peaks + 1])
+        self.ecg[i] = sim.x
+        self.valid_until[i] = sim.valid_until
+
+    def _extend(self, idx: np.ndarray, t: np.ndarray) -> None:
+        """Compute the lazy ECGs of the rows whose query time reached their ``valid_until``."""
+        stale = t >= self.valid_until[idx]
+        if stale.any():
+            for j in np.flatnonzero(stale):
+                i = int(idx[j])
+                self._sims[i].ensure(float(t[j]))
+                self._copy(i)
 
     def _cycle(self, rows: PaddedRows, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         starts = rows.a[idx]
@@ -86,6 +108,7 @@ class BatchHeartSignals:
         """``(true phi_d, true phi_h, observed phi_d, observed phi_h)`` (the ventilator reports the true phi_d)."""
         _, phi_d = self._cycle(self.breaths, idx, t)
         _, phi_h = self._cycle(self.beats, idx, t)
+        self._extend(idx, t)
         obs_h = monitor_phases(self.peaks.a[idx], self.detections.a[idx], self.heart_period, t)
         return phi_d, phi_h, phi_d, obs_h
 
@@ -102,6 +125,7 @@ class BatchHeartSignals:
 
     def monitor_phase(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
         """The cardiac phase the monitor reports (the observed phi_h)."""
+        self._extend(idx, t)
         return monitor_phases(self.peaks.a[idx], self.detections.a[idx], self.heart_period, t)
 
     def twist(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -111,5 +135,6 @@ class BatchHeartSignals:
 
     def ecg_at(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
         """The latest ECG sample at ``t`` (mV), as :meth:`HeartSignals.ecg_at`."""
+        self._extend(idx, t)
         j = np.minimum(np.searchsorted(self.ecg_t, t, side="right") - 1, self.ecg_t.size - 1)
         return self.ecg[idx, j]

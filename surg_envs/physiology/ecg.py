@@ -26,28 +26,90 @@ def synthesize_ecg(beats: CycleSchedule, t0: float, t1: float, fs: float = DEFAU
     """Sample an ECG (mV) on ``[t0, t1)`` at ``fs`` Hz whose R peaks sit at the schedule's beat times.
 
     Returns ``(times, ecg)``. Noise: white (``noise_std`` mV) plus a slow baseline wander, from ``rng``.
+    (:class:`SimulatedEcg` evaluated in full.)
     """
-    t = np.arange(int(np.floor(t0 * fs)), int(np.ceil(t1 * fs))) / fs
-    ecg = np.zeros_like(t)
-    starts = beats.starts
-    rr = np.diff(starts)
-    for k in range(starts.size - 1):
-        tr, scale = starts[k], np.sqrt(rr[k])
-        lo, hi = np.searchsorted(t, [tr - 0.4 * scale, tr + 0.6 * scale])
-        if hi <= lo:
-            continue
-        tt = t[lo:hi] - tr
-        # the R wave varies with the beat, by half the mechanical amplitude variation (a weak premature beat
-        # still has a clear QRS complex)
-        amp = 1.0 + 0.5 * (beats.amplitudes[k] - 1.0)
-        for off, a, w, scales in _WAVES:
-            c = off * scale if scales else off
-            ecg[lo:hi] += a * (amp if a > 0.5 else 1.0) * np.exp(-0.5 * ((tt - c) / w) ** 2)
-    if rng is not None:
-        ecg += noise_std * rng.standard_normal(t.size)
-        f, ph = rng.uniform(0.15, 0.3), rng.uniform(0, 2 * np.pi)
-        ecg += 0.05 * np.sin(2 * np.pi * f * t + ph)
-    return t, ecg
+    sim = SimulatedEcg(beats, t0, t1, fs, rng, noise_std)
+    return sim.t, sim.samples()
+
+
+class SimulatedEcg:
+    """The ECG of :func:`synthesize_ecg`, evaluated lazily: the generator's draws (white noise for every sample,
+    the baseline wander's frequency and phase) happen at construction, in the order of an eager synthesis; the
+    samples, and the causal R peaks of :class:`RPeakDetector` over them, are computed block by block as queries
+    reach later times (:meth:`extend`). Every sample is a sum of per-beat Gaussian waves (P, Q, R, S, T) over the
+    beat's window ``[t_R - 0.4 sqrt(RR), t_R + 0.6 sqrt(RR))``, added beat by beat and wave by wave in the same
+    order whatever the blocks, so a block-wise evaluation equals a whole one bit for bit. ``n``: the samples
+    computed so far; ``valid_until``: queries at ``t < valid_until`` see final samples and detections."""
+
+    #: samples computed beyond a query (1 s at 500 Hz): an episode that ends early never pays for the rest
+    BLOCK = 512
+
+    def __init__(self, beats: CycleSchedule, t0: float, t1: float, fs: float = DEFAULT_FS,
+                 rng: np.random.Generator | None = None, noise_std: float = 0.02):
+        self.fs = float(fs)
+        self.t = t = np.arange(int(np.floor(t0 * fs)), int(np.ceil(t1 * fs))) / fs
+        starts = beats.starts
+        self._tr = starts[:-1]
+        self._scale = np.sqrt(np.diff(starts))
+        self._lo = np.searchsorted(t, self._tr - 0.4 * self._scale)
+        self._hi = np.searchsorted(t, self._tr + 0.6 * self._scale)
+        # the R wave varies with the beat, by half the mechanical amplitude variation (a weak premature beat still
+        # has a clear QRS complex)
+        self._amp = 1.0 + 0.5 * (beats.amplitudes[:self._tr.size] - 1.0)
+        self._noise = None
+        if rng is not None:
+            self._noise = noise_std * rng.standard_normal(t.size)
+            self._wander = (rng.uniform(0.15, 0.3), rng.uniform(0, 2 * np.pi))
+        self.x = np.zeros_like(t)
+        self.n = 0
+        self.detector = RPeakDetector(self.x, fs)
+        self.valid_until = -np.inf
+
+    def samples(self) -> np.ndarray:
+        """Every sample (computed now if not yet)."""
+        self.extend(self.t.size)
+        return self.x
+
+    def ensure(self, t: float) -> None:
+        """Compute far enough for queries at ``t`` (the sample at ``t`` and every detection made by then)."""
+        if t >= self.valid_until:
+            self.extend(int(np.searchsorted(self.t, t, side="right")) + 1 + self.BLOCK)
+
+    def extend(self, n: int) -> None:
+        """Compute the samples ``[self.n, n)`` and run the detector over them."""
+        a, b = self.n, min(int(n), self.t.size)
+        if b <= a:
+            return
+        t, lo, hi = self.t, self._lo, self._hi
+        ks = np.flatnonzero((lo < b) & (hi > a))
+        lo_k, hi_k = np.maximum(lo[ks], a), np.minimum(hi[ks], b)
+        size = np.maximum(hi_k - lo_k, 0)
+        # every (beat, sample) pair of the beats' windows in the block, beat-major
+        pair_k = np.repeat(ks, size)
+        ii = np.repeat(lo_k - (np.cumsum(size) - size), size) + np.arange(pair_k.size)
+        tt = t[ii] - self._tr[pair_k]
+        scale = self._scale[pair_k]
+        waves = [(a_w * (self._amp[pair_k] if a_w > 0.5 else 1.0)) * np.exp(
+            -0.5 * ((tt - (off * scale if scales else off)) / w) ** 2) for off, a_w, w, scales in _WAVES]
+        # a sample in several windows adds them in beat order: the pairs of rank r (the r-th window holding their
+        # sample) are added in round r
+        order = np.argsort(ii, kind="stable")
+        sorted_ii = ii[order]
+        rank = np.empty_like(ii)
+        rank[order] = np.arange(ii.size) - np.searchsorted(sorted_ii, sorted_ii)
+        x = self.x
+        for r in range(int(rank.max(initial=-1)) + 1):
+            sel = np.flatnonzero(rank == r)
+            at = ii[sel]
+            for v in waves:
+                x[at] += v[sel]
+        if self._noise is not None:
+            x[a:b] += self._noise[a:b]
+            f, ph = self._wander
+            x[a:b] += 0.05 * np.sin(2 * np.pi * f * t[a:b] + ph)
+        self.n = b
+        self.detector.update(b)
+        self.valid_until = np.inf if b == t.size else float(t[b])
 
 
 def running_extreme(x: np.ndarray, w: int, op=np.maximum) -> np.ndarray:
@@ -59,11 +121,9 @@ def running_extreme(x: np.ndarray, w: int, op=np.maximum) -> np.ndarray:
     blocks = xp.reshape(-1, w)
     prefix = op.accumulate(blocks, axis=1).ravel()
     suffix = op.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].ravel()
-    i = np.arange(n)
-    j = i - w + 1
     out = op.accumulate(x)  # windows truncated at the start of the signal
-    full = j >= 0
-    out[full] = op(suffix[j[full]], prefix[i[full]])
+    if n >= w:  # full windows [j, j + w - 1], j = i - w + 1
+        out[w - 1:] = op(suffix[:n - w + 1], prefix[w - 1:n])
     return out
 
 
@@ -75,27 +135,53 @@ def detect_r_peaks(ecg: np.ndarray, fs: float, refractory_s: float = 0.25, windo
     refractory period of the previous peak. It is decided at sample ``i + 1`` (one sample of latency). Nothing
     is detected in the first ``window_s / 2`` seconds (warm-up: the running range needs a beat in it).
 
-    Returns ``(peak_indices, detection_indices)``.
+    Returns ``(peak_indices, detection_indices)`` (:class:`RPeakDetector` over the whole signal).
     """
     x = np.asarray(ecg, dtype=float)
-    if x.size < 3:
-        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
-    n_win = max(3, int(window_s * fs))
-    hi = running_extreme(x, n_win, np.maximum)
-    lo = running_extreme(x, n_win, np.minimum)
-    i = np.arange(1, x.size - 1)
-    rng = hi[i] - lo[i]
-    cand = i[(i >= n_win // 2) & (rng > 0) & (x[i] - lo[i] > rel_threshold * rng) & (x[i] >= x[i - 1])
-             & (x[i] > x[i + 1])]
-    refractory = int(refractory_s * fs)
-    peaks = []
-    last = -refractory - 1
-    for k in cand.tolist():
-        if k - last > refractory:
-            peaks.append(k)
-            last = k
-    peaks = np.array(peaks, dtype=int)
-    return peaks, peaks + 1
+    det = RPeakDetector(x, fs, refractory_s, window_s, rel_threshold)
+    det.update(x.size)
+    return det.peaks, det.peaks + 1
+
+
+class RPeakDetector:
+    """:func:`detect_r_peaks`, run causally as samples arrive: :meth:`update` with ``n`` examines every sample
+    whose decision needs only ``x[:n]`` (candidates ``i <= n - 2``); ``peaks`` holds the peaks found so far.
+    Running the samples in any number of updates gives the same peaks (the running extremes are exact, the
+    refractory state carries over)."""
+
+    def __init__(self, x: np.ndarray, fs: float, refractory_s: float = 0.25, window_s: float = 2.0,
+                 rel_threshold: float = 0.5):
+        self.x = x
+        self.n_win = max(3, int(window_s * fs))
+        self.refractory = int(refractory_s * fs)
+        self.rel_threshold = rel_threshold
+        self._last = -self.refractory - 1
+        self._next = max(1, self.n_win // 2)  # the first candidate not examined yet (none in the warm-up)
+        self._peaks: list[int] = []
+        self.peaks = np.zeros(0, dtype=int)
+
+    def update(self, n: int) -> None:
+        x, w = self.x, self.n_win
+        i0, i1 = self._next, min(int(n), x.size) - 1  # candidates [i0, i1): x[i + 1] is known
+        if i1 <= i0:
+            return
+        s = max(0, i0 - w + 1)  # from here the trailing windows of the candidates are exact
+        seg = x[s:i1]
+        i = np.arange(i0, i1)
+        hi = running_extreme(seg, w, np.maximum)[i0 - s:]
+        lo = running_extreme(seg, w, np.minimum)[i0 - s:]
+        xi = x[i0:i1]
+        rng = hi - lo
+        cand = i[(rng > 0) & (xi - lo > self.rel_threshold * rng) & (xi >= x[i0 - 1:i1 - 1]) & (xi > x[i0 + 1:i1 + 1])]
+        last, refractory, added = self._last, self.refractory, False
+        for k in cand.tolist():
+            if k - last > refractory:
+                self._peaks.append(k)
+                last = k
+                added = True
+        self._last, self._next = last, i1
+        if added:
+            self.peaks = np.array(self._peaks, dtype=int)
 
 
 class MonitorPhase:
@@ -117,6 +203,30 @@ class MonitorPhase:
             return 0.0
         rr = self.peak_times[k] - self.peak_times[k - 1] if k >= 1 else self.nominal_period
         return float(ramp_phase(t, self.peak_times[k], rr, MONITOR_PHASE_TOP))
+
+
+class SimulatedMonitor(MonitorPhase):
+    """The monitor over a :class:`SimulatedEcg`: the same phases as a :class:`MonitorPhase` given every detection
+    of the whole signal, with the signal and its detections computed only as far as the queries reach."""
+
+    def __init__(self, ecg: SimulatedEcg, nominal_period: float):
+        self.ecg = ecg
+        self.nominal_period = float(nominal_period)
+        self._count = -1
+        self._refresh()
+
+    def _refresh(self) -> None:
+        peaks = self.ecg.detector.peaks
+        if peaks.size != self._count:
+            self._count = peaks.size
+            self.peak_times = self.ecg.t[peaks]
+            self.detect_times = self.ecg.t[peaks + 1]
+
+    def phase(self, t: float) -> float:
+        if t >= self.ecg.valid_until:
+            self.ecg.ensure(t)
+            self._refresh()
+        return super().phase(t)
 
 
 def monitor_phases(peak_times: np.ndarray, detect_times: np.ndarray, nominal_period: float, t: np.ndarray

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from surg_envs.geometry import se3
-from surg_envs.physiology.ecg import DEFAULT_FS, MonitorPhase, detect_r_peaks, synthesize_ecg
+from surg_envs.physiology.ecg import DEFAULT_FS, MonitorPhase, SimulatedEcg, SimulatedMonitor, detect_r_peaks
 from surg_envs.physiology.heart_motion import HeartMotionModel
 from surg_envs.physiology.harmonic_phases import estimate_harmonic_phases
 from surg_envs.physiology.motion_phases import estimate_motion_phases
@@ -127,6 +127,7 @@ class HeartSignals:
                 times = np.arange(samples.size) / fs - LEAD_IN_S
                 self.user_ecg = (samples, fs, times[peaks], times[det], np.ones(peaks.size))
         self._cache = None
+        self.simulated_ecg = None
 
     def _pan_tompkins_beats(self, samples, fs, pt):
         """Mechanical beats and monitor detections from the Pan-Tompkins R peaks (module docstring)."""
@@ -161,16 +162,19 @@ class HeartSignals:
                 self.beats = CycleSchedule(starts, amps)
             else:
                 self.beats = CycleSchedule(starts)
-            self.ecg_t, self.ecg = times, samples
+            self.ecg_t, self._ecg = times, samples
+            self.simulated_ecg = None
             self.monitor = MonitorPhase(seen, det, self.heart_period)
             cardiac_source = "ecg_supplied"
         else:
             self.beats = random_schedule(rng, self.heart_period, -LEAD_IN_S, t_end, self.rate_drift_std,
                                          self.beat_jitter_std, self.beat_amplitude_std, self.premature_beat_prob)
-            self.ecg_t, self.ecg = synthesize_ecg(self.beats, -LEAD_IN_S, t_end + 1.0, DEFAULT_FS, rng,
-                                                  self.ecg_noise_mv)
-            peaks, det = detect_r_peaks(self.ecg, DEFAULT_FS)
-            self.monitor = MonitorPhase(self.ecg_t[peaks], self.ecg_t[det], self.heart_period)
+            # the ECG and its R peaks are computed as far as the queries reach (an episode that ends early does not
+            # pay for the rest); the generator's draws all happen here, as an eager synthesis makes them
+            self.simulated_ecg = SimulatedEcg(self.beats, -LEAD_IN_S, t_end + 1.0, DEFAULT_FS, rng,
+                                              self.ecg_noise_mv)
+            self.ecg_t, self._ecg = self.simulated_ecg.t, self.simulated_ecg.x
+            self.monitor = SimulatedMonitor(self.simulated_ecg, self.heart_period)
             cardiac_source = "ecg_simulated"
         self.phase_source = {"ventilator": "simulated", "cardiac": cardiac_source, "motion": "synthetic"}
         self._motion_phases = None
@@ -262,9 +266,19 @@ class HeartSignals:
         h = FD_STEP
         return twist_by_central_differences(self.pose(t - h), self.pose(t), self.pose(t + h), h)
 
+    @property
+    def ecg(self) -> np.ndarray:
+        """The episode's ECG samples (mV) on ``ecg_t`` (a simulated one computed in full now if not yet)."""
+        if self.simulated_ecg is not None:
+            return self.simulated_ecg.samples()
+        return self._ecg
+
     def ecg_at(self, t: float) -> float:
         """The latest ECG sample at ``t`` (mV)."""
-        return self.ecg[min(int(np.searchsorted(self.ecg_t, t, side="right")) - 1, self.ecg.size - 1)]
+        sim = self.simulated_ecg
+        if sim is not None and t >= sim.valid_until:
+            sim.ensure(t)
+        return self._ecg[min(int(np.searchsorted(self.ecg_t, t, side="right")) - 1, self._ecg.size - 1)]
 
 
 def twist_by_central_differences(before, now, after, h: float) -> tuple[np.ndarray, np.ndarray]:
