@@ -77,6 +77,8 @@ def random_schedule(rng: np.random.Generator, mean_period: float, t_start: float
     rho = 0.95
     drift = rng.normal(0.0, drift_std)
     t = t_start - rng.uniform(0.0, mean_period)  # a random phase at t_start
+    if premature_prob <= 0:
+        return _regular_schedule(rng, mean_period, t_end, drift_std, jitter_std, amplitude_std, drift, t)
     starts, amps = [t], []
     pending_pause = False
     while starts[-1] <= t_end + 2 * mean_period:
@@ -94,3 +96,28 @@ def random_schedule(rng: np.random.Generator, mean_period: float, t_start: float
         amps.append(max(amp, 0.1))
     amps.append(1.0)
     return CycleSchedule(np.array(starts), np.array(amps))
+
+
+def _regular_schedule(rng, mean_period, t_end, drift_std, jitter_std, amplitude_std, drift, t) -> CycleSchedule:
+    """:func:`random_schedule`'s loop without premature cycles, bit for bit, from one block of draws: each cycle
+    takes three standard normals (drift, jitter, amplitude) in that order, so the cycles' normals are drawn as one
+    array (a generous block: every period is at least ``0.2 mean_period``), the cycles computed with the loop's
+    operations, and the generator then set back and advanced by exactly the normals the cycles used."""
+    rho = 0.95
+    limit = t_end + 2 * mean_period
+    state = rng.bit_generator.state
+    m_max = int(np.ceil((limit - t) / (0.2 * mean_period))) + 2
+    z = rng.standard_normal(3 * m_max).reshape(m_max, 3)
+    c = np.sqrt(1 - rho**2) * drift_std
+    drifts = []
+    for zk in z[:, 0].tolist():  # the AR(1) drift, in the loop's order of operations
+        drift = rho * drift + c * zk
+        drifts.append(drift)
+    period = mean_period * np.exp(np.array(drifts)) * (1.0 + jitter_std * z[:, 1])
+    steps = np.maximum(period, 0.2 * mean_period)
+    starts = np.cumsum(np.concatenate([[t], steps]))  # sequential sums, as the loop's
+    m = int(np.argmax(starts > limit))  # cycles drawn: the loop stops at the first start beyond the limit
+    rng.bit_generator.state = state
+    rng.standard_normal(3 * m)
+    amps = np.maximum(1.0 + amplitude_std * z[:m, 2], 0.1)
+    return CycleSchedule(starts[:m + 1], np.append(amps, 1.0))
