@@ -231,3 +231,25 @@ def test_sb3_adapter_on_the_heart():
             ended = True
     assert ended
     venv.close()
+
+
+def test_long_episodes_extend_the_lazy_ecg_and_noise_blocks_exactly(monkeypatch):
+    """Episodes of a few hundred steps (the lazy simulated ECG and its R peaks extended as the time passes, the
+    observation noise drawn in blocks of 64 steps and settled at the horizon reset) still equal the single env's."""
+    n, steps = 2, 430
+    actions = np.zeros((steps, n, 6))
+    kwargs = {"horizon_s": 4.0}
+    from surg_envs.physiology.ecg import SimulatedEcg
+
+    computed, extend = [], SimulatedEcg.extend
+    monkeypatch.setattr(SimulatedEcg, "extend", lambda self, k: (extend(self, k), computed.append(self.n)))
+    venv, got = _vector("SurgEnvs/BeatingHeart-v0", kwargs, 11, actions)
+    venv.close()
+    assert max(computed) > 4000 and len(computed) >= 3 * n  # extended twice per episode at least
+    want = _single("SurgEnvs/BeatingHeart-v0", kwargs, [11, 12], actions)
+    for i in range(n):
+        assert want[i]["truncated"].sum() == 1 and not want[i]["terminated"].any()
+        np.testing.assert_allclose(got["obs"][:, i], want[i]["obs"], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(got["reward"][:, i], want[i]["reward"], rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(got["observed_cardiac_phase"][:, i], want[i]["observed_cardiac_phase"], rtol=0,
+                                   atol=0)

@@ -41,7 +41,8 @@ class SimulatedEcg:
     order whatever the blocks, so a block-wise evaluation equals a whole one bit for bit. ``n``: the samples
     computed so far; ``valid_until``: queries at ``t < valid_until`` see final samples and detections."""
 
-    #: samples computed beyond a query (1 s at 500 Hz): an episode that ends early never pays for the rest
+    #: samples computed beyond a query at least (1 s at 500 Hz; later extensions double what is computed, so a
+    #: whole episode takes a few blocks): an episode that ends early never pays for the rest
     BLOCK = 512
 
     def __init__(self, beats: CycleSchedule, t0: float, t1: float, fs: float = DEFAULT_FS,
@@ -73,7 +74,7 @@ class SimulatedEcg:
     def ensure(self, t: float) -> None:
         """Compute far enough for queries at ``t`` (the sample at ``t`` and every detection made by then)."""
         if t >= self.valid_until:
-            self.extend(int(np.searchsorted(self.t, t, side="right")) + 1 + self.BLOCK)
+            self.extend(int(np.searchsorted(self.t, t, side="right")) + 1 + max(self.BLOCK, self.n))
 
     def extend(self, n: int) -> None:
         """Compute the samples ``[self.n, n)`` and run the detector over them."""

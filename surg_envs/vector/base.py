@@ -48,15 +48,27 @@ class NativeVectorEnv(VectorEnv):
         self._needs_reset = np.zeros(num_envs, dtype=bool)
         self._obs = np.zeros((num_envs, obs_size), dtype=np.float32)
         self._info: BatchInfo | None = None
+        self._noise: NoiseBlocks | None = None
 
     def policy_params(self) -> dict:
         """The single env's ``policy_params()`` (the same for every env of the batch)."""
         return self.template.policy_params()
 
     def _rng(self, i: int) -> np.random.Generator:
+        """Env ``i``'s generator, as the single env's would be at this point (any noise block settled)."""
+        if self._noise is not None:
+            self._noise.settle(i)
         if self._rngs[i] is None:
             self._rngs[i], _ = seeding.np_random(None)
         return self._rngs[i]
+
+    def _init_noise(self, k: int) -> None:
+        """Per-step observation noise of ``k`` standard normals per env (:class:`NoiseBlocks`)."""
+        self._noise = NoiseBlocks(self._rngs, k) if k else None
+
+    def _step_noise(self, idx: np.ndarray) -> np.ndarray:
+        """``(len(idx), k)``: each env's next ``k`` standard normals from its own generator."""
+        return self._noise.take(idx)
 
     def _store_info(self, i: int, info: dict) -> None:
         if self._info is None:
@@ -73,6 +85,8 @@ class NativeVectorEnv(VectorEnv):
                 raise ValueError(f"seed must be an int or a list of {n} ints, got {seed!r}")
             for i, s in enumerate(seeds):
                 if s is not None and (mask is None or mask[i]):
+                    if self._noise is not None:
+                        self._noise.discard(i)
                     self._rngs[i], _ = seeding.np_random(int(s))
         rows = range(n) if mask is None else np.flatnonzero(np.asarray(mask, dtype=bool))
         for i in rows:
@@ -119,3 +133,52 @@ class NativeVectorEnv(VectorEnv):
 
     def _step_rows(self, idx, actions, reward, terminated, truncated, info) -> None:
         raise NotImplementedError
+
+
+class NoiseBlocks:
+    """Each env's per-step observation noise drawn in blocks: the single env draws ``k`` standard normals from its
+    generator every step and nothing else until its next reset, so those draws are one stream, which a block
+    draw (``standard_normal(block * k)``) reproduces exactly. The generator's state before the block is kept, and
+    :meth:`settle` (before any other use of the generator: a reset) sets it back and advances it by the normals
+    actually used, so every other draw sees the generator exactly where the single env's would be. One array
+    gather per step instead of one generator call per env."""
+
+    def __init__(self, rngs: list, k: int, block: int = 64):
+        self.rngs, self.k, self.block = rngs, int(k), int(block)
+        n = len(rngs)
+        self.buf = np.zeros((n, self.block, self.k))
+        self.pos = np.full(n, self.block, dtype=np.int64)  # next row of each env's block (block: none left)
+        self.states: list[dict | None] = [None] * n
+
+    def take(self, idx: np.ndarray) -> np.ndarray:
+        pos = self.pos[idx]
+        empty = pos >= self.block
+        if empty.any():
+            for i in idx[empty]:
+                self._refill(int(i))
+            pos = self.pos[idx]
+        self.pos[idx] = pos + 1
+        return self.buf[idx, pos]
+
+    def _refill(self, i: int) -> None:
+        self.settle(i)
+        rng = self.rngs[i]
+        self.states[i] = rng.bit_generator.state
+        rng.standard_normal(self.block * self.k, out=self.buf[i].reshape(-1))
+        self.pos[i] = 0
+
+    def settle(self, i: int) -> None:
+        """Env ``i``'s generator as if it had drawn only the normals taken so far."""
+        state = self.states[i]
+        if state is not None:
+            rng = self.rngs[i]
+            rng.bit_generator.state = state
+            used = int(self.pos[i]) * self.k
+            if used:
+                rng.standard_normal(used)
+            self.discard(i)
+
+    def discard(self, i: int) -> None:
+        """Forget env ``i``'s block (its generator is being replaced)."""
+        self.states[i] = None
+        self.pos[i] = self.block

@@ -5,10 +5,10 @@ per-step inputs are each env's applied generalised force (Eq. 20's force for the
 and its heart's mocap pose. The heart motion (Eq. 7), the phases, the ECG, the observation, the Eq. 12 cost and
 reward, the reference schedule and the terminations are NumPy over the batch, with the functions the single env
 calls (``surg_envs/envs/heart_math.py``, ``surg_envs/models/heart.py``, ``surg_envs/physiology/batch_signals.py``).
-Per-env Python in a step: each env's observation-noise draw from its own generator (per-env seeding), and the
-MuJoCo collision call (``mj_kinematics`` + ``mj_collision``, as the single env's ``update_contacts``) for the envs
+Per-env Python in a step: the MuJoCo collision call (``mj_kinematics`` + ``mj_collision``, as the single env's ``update_contacts``) for the envs
 whose tool tip is near the heart: a conservative NumPy bound (tip sphere against the myocardium ellipsoid grown
-by the tip radius, :func:`near_contact`) proves ``ncon = 0`` for the others.
+by the tip radius, :func:`near_contact`) proves ``ncon = 0`` for the others. Each env's observation noise comes
+from its own generator (per-env seeding) in blocks of steps (``vector/base.py: NoiseBlocks``), one gather a step.
 
 Resets run the single env's code (a template :class:`BeatingHeartEnv` built with the same kwargs, so it validates
 them with the same errors) with env ``i``'s generator and episode count, then copy the state and the episode's
@@ -135,6 +135,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self.scaled = np.zeros(n)  # ellipsoid_norm of the tip against the heart the next step holds
         self._exact: dict[int, mujoco.MjData] = {}  # envs stepped alone while the tool is near the heart
         self._k_noise = 3 * (t.pose_noise_pos_m > 0) + 3 * (t.pose_noise_rot > 0)
+        self._init_noise(self._k_noise)
         self._horizon_steps = t.max_episode_steps
         self._weights = t.rewards.weights
         del ph
@@ -315,9 +316,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
             q_m, p_m, r_m = q_h, p_h, r_heart
         k = self._k_noise
         if k:
-            z = np.empty((len(idx), k))
-            for j, i in enumerate(idx):
-                self._rngs[i].standard_normal(k, out=z[j])
+            z = self._step_noise(idx)
             if t.pose_noise_pos_m > 0:
                 p_m = p_m + t.pose_noise_pos_m * z[:, :3]
             if t.pose_noise_rot > 0:

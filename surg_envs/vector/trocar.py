@@ -3,9 +3,9 @@
 The step is batched end to end: the tip-twist action mapping (Eq. 4's ``J_N^{-1}``, one batched LAPACK solve),
 the physics (:class:`~surg_envs.vector.batch_physics.BatchPhysics`), the F/T wrench with the tool-weight tare, the
 Jacobian for the next action, the observation, the terminations, the reward terms and ``info``, all with the
-batched functions the single env also calls (``surg_envs/envs/trocar_math.py``). The only per-env Python in a step
-is one ``standard_normal`` draw per env from that env's own generator (per-env seeding: env ``i`` draws exactly
-the numbers the single env seeded alike would draw).
+batched functions the single env also calls (``surg_envs/envs/trocar_math.py``). Each env's observation noise
+comes from its own generator (per-env seeding: env ``i`` draws exactly the numbers the single env seeded alike
+would draw), in blocks of steps (``vector/base.py: NoiseBlocks``): one array gather a step.
 
 Resets reuse the single env's own code: a template :class:`TrocarTeleopEnv` (built with the same kwargs, so it
 also validates them and raises the same errors) runs the episode draw, the inverse kinematics and the settle for
@@ -100,6 +100,7 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         self._min_det = SINGULAR_FRACTION * arm._home_det
         self._k_noise = tm.noise_size(arm.ft_sensor._noisy, arm.joint_position_noise_std,
                                       arm.joint_velocity_noise_std)
+        self._init_noise(self._k_noise)
         self._tip_world = arm.port_placement == "legacy"
         # per-env episode arrays
         self.base_position = np.tile(arm.base_position, (n, 1))
@@ -183,7 +184,7 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         sl = lay.slices
         n = len(idx)
         k = self._k_noise
-        normals = np.stack([self._rngs[i].standard_normal(k) for i in idx]) if k else np.zeros((n, 0))
+        normals = self._step_noise(idx) if k else np.zeros((n, 0))
         obs = np.empty((n, lay.size), dtype=np.float32)
         s = arm.ft_sensor
         tm.write_ft_reading(obs, sl, self.true_ft[idx], self.ft_bias[idx], s._std, s._noisy, normals[:, :6])
