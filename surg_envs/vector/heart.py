@@ -134,6 +134,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self._fresh = np.ones(n, dtype=bool)  # no step since the reset
         self.scaled = np.zeros(n)  # ellipsoid_norm of the tip against the heart the next step holds
         self._exact: dict[int, mujoco.MjData] = {}  # envs stepped alone while the tool is near the heart
+        self._spare: list[mujoco.MjData] = []  # their MjData once they rejoin the rollout (reset before reuse)
         self._k_noise = 3 * (t.pose_noise_pos_m > 0) + 3 * (t.pose_noise_rot > 0)
         self._init_noise(self._k_noise)
         self._horizon_steps = t.max_episode_steps
@@ -203,7 +204,12 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         m = ph.models[i]
         d = self._exact.get(i)
         if d is None:
-            d = self._exact[i] = mujoco.MjData(m)
+            if self._spare:
+                d = self._spare.pop()
+                mujoco.mj_resetData(m, d)  # as a fresh MjData of this env's model
+            else:
+                d = mujoco.MjData(m)
+            self._exact[i] = d
             if self._fresh[i]:
                 warm = ph.warmstart[i].copy()
             else:
@@ -219,6 +225,11 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         mujoco.mj_getState(m, d, ph.state[i], FULL)
         ph.warmstart[i] = d.qacc_warmstart
         return abs(d.time - t_expected) <= 1e-9
+
+    def _leave_exact(self, i: int) -> None:
+        d = self._exact.pop(i, None)
+        if d is not None:
+            self._spare.append(d)
 
     def _contacts(self, idx: np.ndarray, qpos: np.ndarray, heart_q: np.ndarray, heart_p: np.ndarray,
                   scaled: np.ndarray) -> np.ndarray:
@@ -256,7 +267,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self.steps[i] = 0
         self.n_clipped[i] = 0
         self._fresh[i] = True
-        self._exact.pop(i, None)
+        self._leave_exact(i)
         self._obs[i] = obs
         self._store_info(i, info)
 
@@ -288,8 +299,9 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
             stable[~near] = ph.step(idx[~near])
         for j in np.flatnonzero(near):
             stable[j] = self._exact_step(int(idx[j]))
-        for i in idx[~near]:
-            self._exact.pop(int(i), None)
+        if self._exact:
+            for i in idx[~near]:
+                self._leave_exact(int(i))
         self._fresh[idx] = False
         st = ph.state[idx]
         qpos, qvel = st[:, 1:1 + ph.nq], st[:, ph._qvel]
