@@ -133,3 +133,15 @@ def test_noise_blocks_give_each_env_its_own_stream_and_settle_the_generator():
         assert rngs[i].uniform() == refs[i].uniform()  # a reset's draws see the single env's generator
         blocks.settle(i)  # settling twice changes nothing
         assert rngs[i].uniform() == refs[i].uniform()
+
+
+def test_lazy_ecg_with_windows_out_of_order_equals_the_eager_synthesis():
+    """A short RR followed by a long one: the later beat's window starts before the earlier one's (the general
+    ordering path of the block-wise sums)."""
+    beats = CycleSchedule(np.array([-3.5, -2.4, -1.0, 0.0, 0.2, 3.1, 3.3, 6.2, 7.3, 8.4]))
+    sim = SimulatedEcg(beats, -3.0, 8.0, 500.0, np.random.default_rng(1), 0.02)
+    assert not sim._ordered
+    for n in (700, 1500, 1501, 2600, 4000, 6000):
+        sim.extend(n)
+    _, ref = _eager_ecg(beats, -3.0, 8.0, 500.0, np.random.default_rng(1), 0.02)
+    assert np.array_equal(sim.x.view(np.int64), ref.view(np.int64))

@@ -57,6 +57,8 @@ class SimulatedEcg:
         # the R wave varies with the beat, by half the mechanical amplitude variation (a weak premature beat still
         # has a clear QRS complex)
         self._amp = 1.0 + 0.5 * (beats.amplitudes[:self._tr.size] - 1.0)
+        # windows in order (both ends non-decreasing, the usual case): the windows holding a sample are consecutive
+        self._ordered = bool(np.all(np.diff(self._lo) >= 0) and np.all(np.diff(self._hi) >= 0))
         self._noise = None
         if rng is not None:
             self._noise = noise_std * rng.standard_normal(t.size)
@@ -94,10 +96,13 @@ class SimulatedEcg:
             -0.5 * ((tt - (off * scale if scales else off)) / w) ** 2) for off, a_w, w, scales in _WAVES]
         # a sample in several windows adds them in beat order: the pairs of rank r (the r-th window holding their
         # sample) are added in round r
-        order = np.argsort(ii, kind="stable")
-        sorted_ii = ii[order]
-        rank = np.empty_like(ii)
-        rank[order] = np.arange(ii.size) - np.searchsorted(sorted_ii, sorted_ii)
+        if self._ordered:  # the windows holding sample i are beats searchsorted(hi, i, "right") onwards
+            rank = pair_k - np.searchsorted(hi, ii, side="right")
+        else:
+            order = np.argsort(ii, kind="stable")
+            sorted_ii = ii[order]
+            rank = np.empty_like(ii)
+            rank[order] = np.arange(ii.size) - np.searchsorted(sorted_ii, sorted_ii)
         x = self.x
         for r in range(int(rank.max(initial=-1)) + 1):
             sel = np.flatnonzero(rank == r)
@@ -115,16 +120,17 @@ class SimulatedEcg:
 
 def running_extreme(x: np.ndarray, w: int, op=np.maximum) -> np.ndarray:
     """Causal running maximum (or minimum with ``op=np.minimum``) over the trailing window ``[i - w + 1, i]``,
-    in O(n) with block prefix/suffix scans (van Herk / Gil-Werman)."""
-    n = x.size
+    in O(n) with block prefix/suffix scans (van Herk / Gil-Werman); along the last axis of ``x``."""
+    n = x.shape[-1]
     fill = -np.inf if op is np.maximum else np.inf
-    xp = np.concatenate([x, np.full((-n) % w, fill)])
-    blocks = xp.reshape(-1, w)
-    prefix = op.accumulate(blocks, axis=1).ravel()
-    suffix = op.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].ravel()
-    out = op.accumulate(x)  # windows truncated at the start of the signal
+    lead = x.shape[:-1]
+    xp = np.concatenate([x, np.full(lead + ((-n) % w,), fill)], axis=-1)
+    blocks = xp.reshape(lead + (-1, w))
+    prefix = op.accumulate(blocks, axis=-1).reshape(lead + (-1,))
+    suffix = op.accumulate(blocks[..., ::-1], axis=-1)[..., ::-1].reshape(lead + (-1,))
+    out = op.accumulate(x, axis=-1)  # windows truncated at the start of the signal
     if n >= w:  # full windows [j, j + w - 1], j = i - w + 1
-        out[w - 1:] = op(suffix[:n - w + 1], prefix[w - 1:n])
+        out[..., w - 1:] = op(suffix[..., :n - w + 1], prefix[..., w - 1:n])
     return out
 
 
@@ -169,8 +175,8 @@ class RPeakDetector:
         s = max(0, i0 - w + 1)  # from here the trailing windows of the candidates are exact
         seg = x[s:i1]
         i = np.arange(i0, i1)
-        hi = running_extreme(seg, w, np.maximum)[i0 - s:]
-        lo = running_extreme(seg, w, np.minimum)[i0 - s:]
+        ext = running_extreme(np.stack([seg, -seg]), w, np.maximum)[:, i0 - s:]  # max(-x) = -min(x), exactly
+        hi, lo = ext[0], -ext[1]
         xi = x[i0:i1]
         rng = hi - lo
         cand = i[(rng > 0) & (xi - lo > self.rel_threshold * rng) & (xi >= x[i0 - 1:i1 - 1]) & (xi > x[i0 + 1:i1 + 1])]

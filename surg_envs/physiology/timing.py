@@ -99,23 +99,32 @@ def random_schedule(rng: np.random.Generator, mean_period: float, t_start: float
 
 
 def _regular_schedule(rng, mean_period, t_end, drift_std, jitter_std, amplitude_std, drift, t) -> CycleSchedule:
-    """:func:`random_schedule`'s loop without premature cycles, bit for bit, from one block of draws: each cycle
-    takes three standard normals (drift, jitter, amplitude) in that order, so the cycles' normals are drawn as one
-    array (a generous block: every period is at least ``0.2 mean_period``), the cycles computed with the loop's
-    operations, and the generator then set back and advanced by exactly the normals the cycles used."""
+    """:func:`random_schedule`'s loop without premature cycles, bit for bit, from blocks of draws: each cycle takes
+    three standard normals (drift, jitter, amplitude) in that order, so the cycles' normals are drawn as arrays
+    (blocks of about the expected number of cycles, continued until a start passes the limit), the cycles computed
+    with the loop's operations, and the generator then set back and advanced by exactly the normals the cycles
+    used."""
     rho = 0.95
     limit = t_end + 2 * mean_period
     state = rng.bit_generator.state
-    m_max = int(np.ceil((limit - t) / (0.2 * mean_period))) + 2
-    z = rng.standard_normal(3 * m_max).reshape(m_max, 3)
     c = np.sqrt(1 - rho**2) * drift_std
-    drifts = []
-    for zk in z[:, 0].tolist():  # the AR(1) drift, in the loop's order of operations
-        drift = rho * drift + c * zk
-        drifts.append(drift)
-    period = mean_period * np.exp(np.array(drifts)) * (1.0 + jitter_std * z[:, 1])
-    steps = np.maximum(period, 0.2 * mean_period)
-    starts = np.cumsum(np.concatenate([[t], steps]))  # sequential sums, as the loop's
+    m_block = int((limit - t) / mean_period * 1.2) + 8
+    zs, parts, last = [], [np.array([t])], t
+    while True:
+        z = rng.standard_normal(3 * m_block).reshape(m_block, 3)
+        drifts = []
+        for zk in z[:, 0].tolist():  # the AR(1) drift, in the loop's order of operations
+            drift = rho * drift + c * zk
+            drifts.append(drift)
+        period = mean_period * np.exp(np.array(drifts)) * (1.0 + jitter_std * z[:, 1])
+        starts = np.cumsum(np.concatenate([[last], np.maximum(period, 0.2 * mean_period)]))[1:]  # sequential sums
+        zs.append(z)
+        parts.append(starts)
+        if starts[-1] > limit:
+            break
+        last = float(starts[-1])
+    starts = np.concatenate(parts)
+    z = np.concatenate(zs)
     m = int(np.argmax(starts > limit))  # cycles drawn: the loop stops at the first start beyond the limit
     rng.bit_generator.state = state
     rng.standard_normal(3 * m)
