@@ -37,6 +37,12 @@ _SITE_READOUTS = [("site", "tool_tip", k) for k in ("pos", "xaxis", "yaxis", "za
     [("body", "instrument", "com")]
 
 
+def _frame_columns(axes: list[slice]) -> np.ndarray:
+    """``(3, 3)`` sensordata columns of a frame's rotation matrix from its x, y, z axis readouts (entry ``[i, c]``:
+    component ``i`` of axis ``c``)."""
+    return np.stack([np.arange(sl.start, sl.stop) for sl in axes], axis=1)
+
+
 def _arm_bodies(model: mujoco.MjModel) -> list[str]:
     return [model.body(model.joint(j).bodyid[0]).name for j in ARM_JOINTS]
 
@@ -93,6 +99,12 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         jids = [m.joint(j).id for j in ARM_JOINTS]
         self._jnt_pos = m.jnt_pos[jids].copy()  # (6, 3) in the body frames
         self._jnt_axis = m.jnt_axis[jids].copy()
+        # sensordata columns of the frames read each step: rotation (x, y, z axes as columns) and position, one gather
+        s = self._sl
+        self._rot_cols = _frame_columns([s["tool_tip_xaxis"], s["tool_tip_yaxis"], s["tool_tip_zaxis"]])
+        self._ft_rot_cols = _frame_columns([s["ft_site_xaxis"], s["ft_site_yaxis"], s["ft_site_zaxis"]])
+        self._body_rot_cols = np.stack([_frame_columns(b[1:]) for b in self._body_sl])  # (6, 3, 3)
+        self._body_pos_cols = np.stack([np.arange(b[0].start, b[0].stop) for b in self._body_sl])  # (6, 3)
         p = arm.physics
         self._arm_qadr, self._arm_dadr = p.arm_qadr, p.arm_dadr
         self._wall_qadr, self._depth_qadr = p.wall_qadr, p.depth_qadr
@@ -152,22 +164,18 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         sd = self.physics.sensordata[idx]
         s = self._sl
         tip = sd[:, s["tool_tip_pos"]]
-        rot = np.stack([sd[:, s["tool_tip_xaxis"]], sd[:, s["tool_tip_yaxis"]], sd[:, s["tool_tip_zaxis"]]], axis=2)
+        rot = sd[:, self._rot_cols]
         wrench = -np.concatenate([sd[:, s["ft_force"]], sd[:, s["ft_torque"]]], axis=1)
         arm = self.template.arm
         if arm.ft_gravity_compensation:
-            ft_rot = np.stack([sd[:, s["ft_site_xaxis"]], sd[:, s["ft_site_yaxis"]], sd[:, s["ft_site_zaxis"]]],
-                              axis=2)
+            ft_rot = sd[:, self._ft_rot_cols]
             tm.compensate_tool_weight(wrench, ft_rot, arm.tool_weight, sd[:, s["instrument_com"]],
                                       sd[:, s["ft_site_pos"]])
         self.true_ft[idx] = wrench
         self.lateral[idx] = tm.lateral_force(wrench)
-        anchors = np.empty((len(idx), 6, 3))
-        axes = np.empty((len(idx), 6, 3))
-        for j, (ps, xs, ys, zs) in enumerate(self._body_sl):
-            brot = np.stack([sd[:, xs], sd[:, ys], sd[:, zs]], axis=2)
-            anchors[:, j] = sd[:, ps] + brot @ self._jnt_pos[j]
-            axes[:, j] = brot @ self._jnt_axis[j]
+        brot = sd[:, self._body_rot_cols]  # (N, 6, 3, 3): each arm body's frame
+        anchors = sd[:, self._body_pos_cols] + (brot @ self._jnt_pos[:, :, None])[..., 0]
+        axes = (brot @ self._jnt_axis[:, :, None])[..., 0]
         jac = tm.natural_jacobian(tip, rot, anchors, axes)
         self.jacobian[idx] = jac
         self.abs_det[idx] = np.abs(np.linalg.det(jac))
