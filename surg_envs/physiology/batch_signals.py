@@ -28,21 +28,24 @@ def is_synthetic(signals: HeartSignals) -> bool:
 
 
 class PaddedRows:
-    """``(N, K)`` float rows of different lengths, padded with ``fill``; ``K`` grows as needed."""
+    """``(N, K)`` float rows of different lengths, padded with ``fill`` (at least one pad per row); ``K`` grows as
+    needed. ``k``: each row's last looked-up index, the hint of the next look-up (:meth:`BatchHeartSignals._cycle`)."""
 
     def __init__(self, num_envs: int, fill: float = np.inf, capacity: int = 8):
         self.fill = fill
         self.a = np.full((num_envs, capacity), fill)
         self.size = np.zeros(num_envs, dtype=np.int64)
+        self.k = np.zeros(num_envs, dtype=np.int64)
 
     def set(self, i: int, values: np.ndarray) -> None:
         values = np.asarray(values, dtype=float)
-        if values.size > self.a.shape[1]:
-            grow = np.full((self.a.shape[0], 2 * values.size - self.a.shape[1]), self.fill)
+        if values.size >= self.a.shape[1]:
+            grow = np.full((self.a.shape[0], 2 * values.size + 1 - self.a.shape[1]), self.fill)
             self.a = np.concatenate([self.a, grow], axis=1)
         self.a[i] = self.fill
         self.a[i, :values.size] = values
         self.size[i] = values.size
+        self.k[i] = 0
 
 
 class BatchHeartSignals:
@@ -97,36 +100,59 @@ class BatchHeartSignals:
                 self._sims[i].ensure(float(t[j]))
                 self._copy(i)
 
-    def _cycle(self, rows: PaddedRows, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        starts = rows.a[idx]
-        k = padded_cycle_index(starts, rows.size[idx], t)
-        r = np.arange(len(idx))
-        t0, t1 = starts[r, k], starts[r, k + 1]
+    def _cycle(self, rows: PaddedRows, idx: np.ndarray, t: np.ndarray, keep: bool = True
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Cycle index and phase of each row at ``t``: ``padded_cycle_index``, exactly, evaluated only for the rows
+        whose hint (the index of their last look-up) does not hold ``t`` in its cycle (``keep``: store the new
+        indices as hints; the queries at the current time do, the others at nearby times not)."""
+        a = rows.a
+        k = rows.k[idx]
+        t0, t1 = a[idx, k], a[idx, k + 1]
+        miss = ~((t0 <= t) & (t < t1))
+        if miss.any():
+            m = np.flatnonzero(miss)
+            im = idx[m]
+            km = padded_cycle_index(a[im], rows.size[im], t[m])
+            k[m], t0[m], t1[m] = km, a[im, km], a[im, km + 1]
+            if keep:
+                rows.k[im] = km
         return k, ramp_phase(t, t0, t1 - t0, CYCLE_PHASE_TOP)
+
+    def _monitor(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The monitor's phase at ``t`` (``monitor_phases``), its detection index found from the rows' hints."""
+        self._extend(idx, t)
+        det = self.detections.a
+        k = self.detections.k[idx]
+        seen = np.where(k < 0, True, det[idx, np.maximum(k, 0)] <= t)
+        miss = ~(seen & (det[idx, k + 1] > t))
+        if miss.any():
+            m = np.flatnonzero(miss)
+            im = idx[m]
+            k[m] = np.count_nonzero(det[im] <= t[m][:, None], axis=1) - 1
+            self.detections.k[im] = k[m]
+        return monitor_phases(self.peaks.a, det, self.heart_period, t, k=k, rows=idx)
 
     def phases(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:
         """``(true phi_d, true phi_h, observed phi_d, observed phi_h)`` (the ventilator reports the true phi_d)."""
         _, phi_d = self._cycle(self.breaths, idx, t)
         _, phi_h = self._cycle(self.beats, idx, t)
-        self._extend(idx, t)
-        obs_h = monitor_phases(self.peaks.a[idx], self.detections.a[idx], self.heart_period, t)
-        return phi_d, phi_h, phi_d, obs_h
+        return phi_d, phi_h, phi_d, self._monitor(idx, t)
 
     def pose(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """True ``(quat, pos)`` of the area of interest, Eq. 7."""
-        return self.pose_and_phases(idx, t)[:2]
+        """True ``(quat, pos)`` of the area of interest at times ``t`` other than the current one (latency, finite
+        differences), Eq. 7."""
+        return self.pose_and_phases(idx, t, keep=False)[:2]
 
-    def pose_and_phases(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:
+    def pose_and_phases(self, idx: np.ndarray, t: np.ndarray, keep: bool = True) -> tuple[np.ndarray, ...]:
         """``(quat, pos, true phi_d, true phi_h)`` (one look-up of the schedules for both)."""
-        _, phi_d = self._cycle(self.breaths, idx, t)
-        k, phi_h = self._cycle(self.beats, idx, t)
+        _, phi_d = self._cycle(self.breaths, idx, t, keep)
+        k, phi_h = self._cycle(self.beats, idx, t, keep)
         amp = self.beat_amplitudes.a[idx, k]
         return (*self.motion.pose(phi_d, phi_h, amp), phi_d, phi_h)
 
     def monitor_phase(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
         """The cardiac phase the monitor reports (the observed phi_h)."""
-        self._extend(idx, t)
-        return monitor_phases(self.peaks.a[idx], self.detections.a[idx], self.heart_period, t)
+        return self._monitor(idx, t)
 
     def twist(self, idx: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """True twist and its derivative by central differences (as :meth:`HeartSignals.twist`)."""

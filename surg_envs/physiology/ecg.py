@@ -236,13 +236,16 @@ class SimulatedMonitor(MonitorPhase):
         return super().phase(t)
 
 
-def monitor_phases(peak_times: np.ndarray, detect_times: np.ndarray, nominal_period: float, t: np.ndarray
-                   ) -> np.ndarray:
+def monitor_phases(peak_times: np.ndarray, detect_times: np.ndarray, nominal_period: float, t: np.ndarray,
+                   k: np.ndarray | None = None, rows: np.ndarray | None = None) -> np.ndarray:
     """:meth:`MonitorPhase.phase` for a batch: row ``i`` holds monitor ``i``'s peak and detection times padded with
-    ``inf``, ``t`` one time per row."""
+    ``inf``, ``t`` one time per row (``rows``: the rows of the arrays to use, default all; ``k``: their latest
+    detection indices at ``t``, ``-1`` before the first, if known)."""
     t = np.asarray(t, dtype=float)
-    k = np.count_nonzero(detect_times <= t[:, None], axis=1) - 1
-    rows = np.arange(t.size)
+    if rows is None:
+        rows = np.arange(t.size)
+    if k is None:
+        k = np.count_nonzero(detect_times[rows] <= t[:, None], axis=1) - 1
     kk = np.maximum(k, 0)
     prev = peak_times[rows, np.maximum(kk - 1, 0)]
     rr = np.where(kk >= 1, peak_times[rows, kk] - prev, nominal_period)
