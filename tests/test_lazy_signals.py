@@ -145,3 +145,19 @@ def test_lazy_ecg_with_windows_out_of_order_equals_the_eager_synthesis():
         sim.extend(n)
     _, ref = _eager_ecg(beats, -3.0, 8.0, 500.0, np.random.default_rng(1), 0.02)
     assert np.array_equal(sim.x.view(np.int64), ref.view(np.int64))
+
+
+def test_batch_rotations_equal_se3_bit_for_bit_with_its_memory_layout():
+    from surg_envs.geometry import se3
+    from surg_envs.physiology import batch_rotations as br
+
+    for seed in range(30):
+        r = np.random.default_rng(seed)
+        big = r.standard_normal((int(r.integers(1, 200)), 9)) * r.choice([1e-3, 1.0, 1e3])
+        p, v = big[:, 5:9], big[:, 3:6]
+        for q in (big[:, 2:6], np.ascontiguousarray(big[:, 1:5])):
+            for a, b in ((se3.quat_to_mat(q), br.quat_to_mat(q)), (se3.quat_mul(q, p), br.quat_mul(q, p)),
+                         (se3.compose_pose(q, v, p, v)[1], br.compose_pose(q, v, p, v)[1])):
+                assert a.strides == b.strides  # later reductions sum in an order that depends on the layout
+                assert np.array_equal(a.view(np.int64), b.view(np.int64))
+    assert br.quat_to_mat(np.array([1.0, 0, 0, 0])).shape == (3, 3)  # other shapes: se3's own

@@ -12,6 +12,7 @@ import numpy as np
 
 from surg_envs.geometry import se3
 from surg_envs.models import heart as tool
+from surg_envs.physiology import batch_rotations as br
 from surg_envs.physiology.heart_motion import HeartMotionModel
 from surg_envs.tasks.heart_pose_cost import error_terms_batch
 
@@ -36,7 +37,7 @@ def position_error(r_rel, p_rel, delta) -> np.ndarray:
 
 def rotation_error(q_e, q_h, q_r) -> np.ndarray:
     """Rotation vector of ``E^T R_r^h`` (``R_r^h = R_h^T R_r``), from quaternions."""
-    return se3.rotvec_from_quat(se3.quat_mul(se3.quat_conj(q_e), se3.quat_mul(se3.quat_conj(q_h), q_r)))
+    return se3.rotvec_from_quat(br.quat_mul(se3.quat_conj(q_e), br.quat_mul(se3.quat_conj(q_h), q_r)))
 
 
 def pose_errors(q_h, p_h, q_r, p_r, delta, e, k_p: float, k, r_h=None, r_r=None) -> dict[str, np.ndarray]:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from surg_envs.geometry import se3
+from surg_envs.physiology import batch_rotations
 
 DEG = np.pi / 180.0
 
@@ -117,7 +118,7 @@ class HeartMotionModel:
     def pose(self, phi_d, phi_h, beat_scale=1.0) -> tuple[np.ndarray, np.ndarray]:
         """``(q, p)`` of ``H_h^0``: ``q = q_d * q_h``, ``p = p_d + R_d p_h`` (Eq. 7)."""
         (q_d, p_d), (q_h, p_h) = self.components(phi_d, phi_h, beat_scale)
-        return se3.compose_pose(q_d, p_d, q_h, p_h)
+        return batch_rotations.compose_pose(q_d, p_d, q_h, p_h)  # se3.compose_pose, bit for bit
 
     def pose_one(self, phi_d: float, phi_h: float, beat_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`pose` of one pair of phases (floats), equal bit for bit to ``pose`` of a batch holding it (the same

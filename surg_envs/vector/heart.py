@@ -37,6 +37,7 @@ from surg_envs.envs.beating_heart import K_P, BeatingHeartEnv
 from surg_envs.envs.mujoco_env import MAX_SPEED
 from surg_envs.geometry import se3
 from surg_envs.models.heart import spatial_acceleration_force, tool_twist
+from surg_envs.physiology import batch_rotations as br
 from surg_envs.physiology.batch_signals import BatchHeartSignals, is_synthetic
 from surg_envs.physiology.heart_signals import LEAD_IN_S
 from surg_envs.vector.base import NativeVectorEnv, parse_vector_args
@@ -284,7 +285,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         st = ph.state[idx]
         qpos, qvel = st[:, 1:1 + ph.nq], st[:, ph._qvel]
         tool = self._tool(qpos, qvel)
-        r_tool = se3.quat_to_mat(tool[0])
+        r_tool = br.quat_to_mat(tool[0])
         if t.action_mode == "acceleration":
             acc = clipped * t._acc_scale
         else:
@@ -312,7 +313,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         # the heart moves to the new time; contacts against it
         q_h, p_h, phi_d, phi_h = self.signals.pose_and_phases(idx, time)
         q_r, p_r = qpos[:, self._qpos_quat], qpos[:, self._qpos_pos]
-        r_tool, r_heart = se3.quat_to_mat(q_r), se3.quat_to_mat(q_h)
+        r_tool, r_heart = br.quat_to_mat(q_r), br.quat_to_mat(q_h)
         scaled = self._scaled_distance(qpos, r_tool, p_h, r_heart)
         ncon = self._contacts(idx, qpos, q_h, p_h, scaled)
         turned, reduced = hm.reference_stage(t.reference_schedule, time)
@@ -332,7 +333,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
             if t.pose_noise_pos_m > 0:
                 p_m = p_m + t.pose_noise_pos_m * z[:, :3]
             if t.pose_noise_rot > 0:
-                q_m = se3.quat_mul(se3.quat_from_rotvec(t.pose_noise_rot * z[:, k - 3:]), q_m)
+                q_m = br.quat_mul(se3.quat_from_rotvec(t.pose_noise_rot * z[:, k - 3:]), q_m)
                 r_m = None
         obs_d, obs_h = phi_d, self.signals.monitor_phase(idx, time)
         r_rel, p_rel = hm.relative_pose(q_m, p_m, q_r, p_r, r_m, r_tool)
