@@ -162,7 +162,8 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self._cull = {"tip_pos": m.geom_pos[a].copy(), "tip_quat": m.geom_quat[a].copy(),
                       "tip_radius": float(m.geom_size[a, 0]), "ell_pos": m.geom_pos[b].copy(),
                       "ell_rot": se3.quat_to_mat(m.geom_quat[b]), "ell_size": m.geom_size[b].copy(),
-                      "margin": float(m.geom_margin[a] + m.geom_margin[b])}
+                      "margin": float(m.geom_margin[a] + m.geom_margin[b]),
+                      "arm": float(np.linalg.norm(m.geom_pos[a]))}
 
     def _scaled_distance(self, qpos: np.ndarray, r_tool: np.ndarray, heart_p: np.ndarray, r_heart: np.ndarray
                          ) -> np.ndarray:
@@ -185,14 +186,15 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         """A bound on how far the tool tip can move in one control step (m): speed and the commanded
         acceleration (the applied force's, ``f / m``), doubled, plus 1 mm."""
         c = self._cull
-        arm = 0.0 if c is None else float(np.linalg.norm(c["tip_pos"]))
+        arm = 0.0 if c is None else c["arm"]
         dt = self.template.control_dt
-        w = _norm(qvel[:, self._qvel_ang])
-        v = _norm(qvel[:, self._qvel_lin]) + w * arm
         frc = self.physics.ctrl[idx, self._frc]
-        acc = _norm(frc[:, :3]) / self.template.physics.tool_mass + \
-            _norm(frc[:, 3:] / self.template.physics.tool_inertia) * arm + w * w * arm
-        return 2.0 * (v * dt + 0.5 * acc * dt * dt) + 1e-3
+        # |omega|, |v|, |f|, |I^-1 tau| in one reduction
+        vec = np.concatenate([qvel[:, self._qvel_ang], qvel[:, self._qvel_lin], frc[:, :3],
+                              frc[:, 3:] / self.template.physics.tool_inertia], axis=1).reshape(-1, 4, 3)
+        w, v, f, alpha = np.sqrt(np.einsum("nki,nki->kn", vec, vec))
+        acc = f / self.template.physics.tool_mass + alpha * arm + w * w * arm
+        return 2.0 * ((v + w * arm) * dt + 0.5 * acc * dt * dt) + 1e-3
 
     def _exact_step(self, i: int) -> bool:
         """Step env ``i`` alone on its own ``MjData`` (``mj_step``, the single env's call), keeping its solver warm
