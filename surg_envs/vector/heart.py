@@ -262,9 +262,9 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self.signals.load(i, t.signals)
         self.heart_q[i], self.heart_p[i] = t._heart_now
         row = self.physics.state[i:i + 1]
-        self.scaled[i] = self._scaled_distance(row[:, 1:], se3.quat_to_mat(row[:, 1 + self._qpos_quat.start:
+        self.scaled[i] = self._scaled_distance(row[:, 1:], br.quat_to_mat(row[:, 1 + self._qpos_quat.start:
                                                                                 1 + self._qpos_quat.stop]),
-                                               self.heart_p[i:i + 1], se3.quat_to_mat(self.heart_q[i:i + 1]))[0]
+                                               self.heart_p[i:i + 1], br.quat_to_mat(self.heart_q[i:i + 1]))[0]
         turned, reduced = hm.reference_stage(t.reference_schedule, 0.0)
         self.turned[i], self.reduced[i] = bool(turned), bool(reduced)
         self.steps[i] = 0
