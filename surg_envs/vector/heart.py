@@ -5,8 +5,8 @@ per-step inputs are each env's applied generalised force (Eq. 20's force for the
 and its heart's mocap pose. The heart motion (Eq. 7), the phases, the ECG, the observation, the Eq. 12 cost and
 reward, the reference schedule and the terminations are NumPy over the batch, with the functions the single env
 calls (``surg_envs/envs/heart_math.py``, ``surg_envs/models/heart.py``, ``surg_envs/physiology/batch_signals.py``).
-Per-env Python in a step: the MuJoCo collision call (``mj_kinematics`` + ``mj_collision``, as the single env's ``update_contacts``) for the envs
-whose tool tip is near the heart: a conservative NumPy bound (tip sphere against the myocardium ellipsoid grown
+Per-env Python in a step: the MuJoCo collision call (``mj_kinematics`` + ``mj_collision``, as the single env's
+``update_contacts``) for the envs whose tool tip is near the heart: a conservative NumPy bound (tip sphere against the myocardium ellipsoid grown
 by the tip radius, :func:`near_contact`) proves ``ncon = 0`` for the others. Each env's observation noise comes
 from its own generator (per-env seeding) in blocks of steps (``vector/base.py: NoiseBlocks``), one gather a step.
 
