@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from surg_envs.envs import trocar_math as tm
+from surg_envs.envs import trocar_one as t1
 from surg_envs.envs.obs_layout import ObsBlock, symmetric
 from surg_envs.geometry import se3
 from surg_envs.models.trocar import HOME_TIP_ROTATION, SHAFT_LENGTH, TrocarPhysics
@@ -162,11 +163,28 @@ class TrocarArm:
         self.lateral = 0.0
         self.saturated = False
         self.prev_action = np.zeros(6)
+        self._cache_floats()
 
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """(Re)create the physics accessor (after construction and unpickling)."""
         self.physics = TrocarPhysics(model, data)
         self.physics.update_jacobian()
+        if "_home_det" in self.__dict__:
+            self._cache_floats()
+
+    def _cache_floats(self) -> None:
+        """The per-step fast path's constants as Python floats and slices (:mod:`trocar_one`): used when the
+        one-row forms equal the batched functions on this machine (``self.one_row``), else the batched forms run with
+        ``N = 1``."""
+        p = self.physics
+        self.one_row = t1.one_row_forms_exact()
+        self._limit_list = p.joint_velocity_limit.tolist()
+        self._q_low_list, self._q_high_list = self._q_low.tolist(), self._q_high.tolist()
+        self._weight_list = self.tool_weight.tolist()
+        self._min_det = SINGULAR_FRACTION * self._home_det
+        self._qslice = _as_slice(p.arm_qadr)
+        self._dslice = _as_slice(p.arm_dadr)
+        self._kinematic_noise = tm.noise_size(False, self.joint_position_noise_std, self.joint_velocity_noise_std)
 
     @property
     def command_limits(self) -> np.ndarray:
@@ -245,6 +263,10 @@ class TrocarArm:
             qdot = p.joint_velocity_for(a * self.twist_scale)
         else:
             qdot = a * limit
+        if self.one_row:
+            cmd, self.saturated = t1.saturate_joint_velocity_one(qdot.tolist(), self._limit_list)
+            p.set_joint_velocity_command(cmd)
+            return
         cmd, saturated = tm.saturate_joint_velocity(qdot[None], limit)
         self.saturated = bool(saturated[0])
         p.set_joint_velocity_command(cmd[0])
@@ -253,6 +275,17 @@ class TrocarArm:
         """Read the new physics state: ``J_N`` (for terminations and the next action) and the true wrench."""
         p = self.physics
         p.update_jacobian()
+        if self.one_row:
+            d = p.data
+            ft = t1.ft_external_one(d.sensordata, p._f_adr, p._t_adr)
+            if self.ft_gravity_compensation:
+                ft = t1.compensate_tool_weight_one(ft, d.site_xmat[p.ft_sid].tolist(), self._weight_list,
+                                                   d.subtree_com[p.instrument_bid].tolist(),
+                                                   d.site_xpos[p.ft_sid].tolist())
+            self._ft_list = ft
+            self.true_ft = np.array(ft)
+            self.lateral = math.hypot(ft[0], ft[1])
+            return
         self.true_ft = p.ft_external(False)
         if self.ft_gravity_compensation:
             d = p.data
@@ -286,6 +319,12 @@ class TrocarArm:
 
     def write_sensor(self, obs: np.ndarray, slices: dict, rng: np.random.Generator) -> None:
         s = self.ft_sensor
+        if self.one_row:
+            normals = rng.standard_normal(6).tolist() if s._noisy else None
+            reading = t1.ft_reading_one(self._ft_list, s._episode_bias.tolist(), s._std.tolist(), s._noisy, normals)
+            obs[slices["ft_force"]] = reading[:3]
+            obs[slices["ft_torque"]] = reading[3:]
+            return
         normals = rng.standard_normal(6)[None] if s._noisy else None
         tm.write_ft_reading(obs[None], slices, self.true_ft[None], s._episode_bias[None], s._std, s._noisy, normals)
 
@@ -296,6 +335,22 @@ class TrocarArm:
         tip = d.site_xpos[p.tip_sid] if self.port_placement == "legacy" else \
             d.site_xpos[p.tip_sid] - self.base_position
         mujoco.mju_mat2Quat(self._quat, d.site_xmat[p.tip_sid])
+        if self.one_row:  # write_kinematic_blocks on 1-D rows (elementwise, the same operations)
+            k = self._kinematic_noise
+            normals = rng.standard_normal(k) if k else None
+            jp, jv = slices["joint_pos"], slices["joint_vel"]
+            obs[jp] = d.qpos[self._qslice]
+            obs[jv] = d.qvel[self._dslice]
+            k = 0
+            if self.joint_position_noise_std > 0:
+                obs[jp] += 0.0 + self.joint_position_noise_std * normals[:6]
+                k = 6
+            if self.joint_velocity_noise_std > 0:
+                obs[jv] += 0.0 + self.joint_velocity_noise_std * normals[k:k + 6]
+            obs[slices["tip_pos"]] = tip
+            quat = self._quat
+            obs[slices["tip_quat"]] = quat if quat[0] >= 0 else -quat
+            return
         tm.write_kinematic_blocks(obs[None], slices, p.joint_positions()[None], p.joint_velocities()[None],
                                   self.joint_position_noise_std, self.joint_velocity_noise_std, tip[None],
                                   self._quat[None], rng.standard_normal(k)[None] if k else None)
@@ -308,6 +363,11 @@ class TrocarArm:
     def termination_reason(self) -> str:
         """``trocar_closure``, ``lateral_force_limit``, ``joint_limit``, ``depth_limit``, ``singularity`` or ``""``."""
         p = self.physics
+        if self.one_row:
+            return tm.TERMINATION_REASONS[t1.termination_code_one(
+                self.closure_error(), self.closure_limit, self.lateral, self.hard_force_limit,
+                p.data.qpos[self._qslice].tolist(), self._q_low_list, self._q_high_list, p.depth, DEPTH_END,
+                p.abs_det_jacobian, self._min_det)]
         code = tm.termination_codes(np.array([self.closure_error()]), self.closure_limit, np.array([self.lateral]),
                                     self.hard_force_limit, p.joint_positions()[None], self._q_low, self._q_high,
                                     np.array([p.depth]), DEPTH_END, np.array([p.abs_det_jacobian]),
@@ -322,12 +382,19 @@ class TrocarArm:
     def reward_terms(self, a: np.ndarray) -> dict[str, float]:
         """``lateral_force = (|f_xy| / force_limit)^2`` (true, noise-free force) and ``action_rate`` = mean of
         ``(a_t - a_{t-1})^2`` over the arm's 6 action components; remembers ``a``."""
+        if self.one_row:
+            prev = self.prev_action
+            self.prev_action = a
+            return {"lateral_force": (self.lateral / self.force_limit) ** 2,
+                    "action_rate": t1.action_rate_one(a.tolist(), prev.tolist())}
         lat, rate = tm.arm_reward_terms(self.lateral, self.force_limit, a[None], self.prev_action[None])
         self.prev_action = a
         return {"lateral_force": lat, "action_rate": float(rate[0])}
 
     def cost(self) -> float:
         """The safety cost: 1.0 when the lateral force is above ``force_limit``, else 0.0."""
+        if self.one_row:
+            return t1.safety_cost_one(self.lateral, self.force_limit)
         return float(tm.safety_cost(np.array([self.lateral]), self.force_limit)[0])
 
     def info(self) -> dict:
@@ -351,6 +418,14 @@ class TrocarArm:
             "shaft_length": SHAFT_LENGTH,
             "force_limit": self.force_limit,
         }
+
+
+def _as_slice(index: np.ndarray):
+    """A slice for consecutive indices (a view, no fancy-indexing copy), else the index array."""
+    i = index.tolist()
+    if i == list(range(i[0], i[0] + len(i))):
+        return slice(i[0], i[0] + len(i))
+    return index
 
 
 def _pairs(name: str, value) -> list:
