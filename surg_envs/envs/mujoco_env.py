@@ -84,6 +84,30 @@ def _all_finite(obs) -> bool:
     return math.isfinite(float(np.sum(obs, dtype=np.float64)))
 
 
+#: thresholds of :func:`surely_valid`: a sum of squares below ``(MAX / 2)^2`` clears an array of the matching check
+_SPEED2 = (0.5 * MAX_SPEED) ** 2
+_FORCE2 = (0.5 * MAX_FORCE) ** 2
+_EQUALITY2 = (0.5 * MAX_EQUALITY_VIOLATION) ** 2
+
+
+def surely_valid(d: mujoco.MjData) -> bool:
+    """A sufficient condition for :meth:`MujocoTaskEnv._invalid_reason` to find nothing, from one sum of squares
+    ``x @ x`` per array (a few microseconds, where the full check's reductions and masks take tens): a finite sum of
+    squares bounds every element (so the element sum of ``qpos``, ``act``, ``sensordata`` is finite too), one below
+    ``(MAX / 2)^2`` bounds ``max |x|`` below the check's limit, and every constraint's ``efc_pos`` bounds the
+    equality rows'. NaN or inf fail it. False only means "run the full check", which says why (or finds nothing)."""
+    qpos, act, sensordata = d.qpos, d.act, d.sensordata
+    if not (math.isfinite(qpos @ qpos) and math.isfinite(act @ act) and math.isfinite(sensordata @ sensordata)):
+        return False
+    qvel, passive, actuator = d.qvel, d.qfrc_passive, d.actuator_force
+    if not (qvel @ qvel < _SPEED2 and passive @ passive < _FORCE2 and actuator @ actuator < _FORCE2):
+        return False
+    if d.nefc:
+        pos, force = d.efc_pos, d.efc_force
+        return bool(pos @ pos < _EQUALITY2 and force @ force < _FORCE2)
+    return True
+
+
 def substeps_for(control_freq: float, physics_dt: float) -> int:
     """Number of physics steps per control step; the control period must be an integer multiple of ``physics_dt``.
 
@@ -285,8 +309,13 @@ class MujocoTaskEnv(gym.Env):
         """``""`` if the new physics state is physically valid, else why not (one line). Generic: non-finite
         state, activation or sensor values; a degree of freedom faster than ``MAX_SPEED``; an equality constraint
         (a closed chain such as the trocar weld) violated by more than ``MAX_EQUALITY_VIOLATION``; a constraint,
-        passive or actuator force above ``MAX_FORCE``. Subclasses may add task-specific checks (call super)."""
+        passive or actuator force above ``MAX_FORCE``. Subclasses may add task-specific checks (call super).
+
+        Every step first runs :func:`surely_valid` (one dot product per array); only a state it cannot clear gets
+        the checks below, which find the reason."""
         d = self.data
+        if surely_valid(d):
+            return ""
         for name in ("qpos", "qvel", "act", "sensordata"):
             arr = getattr(d, name)
             if arr.size and not math.isfinite(float(arr.sum())):
@@ -381,6 +410,10 @@ class MujocoTaskEnv(gym.Env):
     def _clip_action(self, action) -> np.ndarray:
         """Reject NaN/inf and wrong shapes (``ValueError``), clip to [-1, 1] and count clipped actions in
         ``self._n_clipped`` (reported as ``info["n_clipped_actions"]``)."""
+        if type(action) is np.ndarray and action.shape == self.action_space.shape and action.dtype.kind == "f":
+            a = action.astype(np.float64)  # a copy, as np.clip's
+            if -1.0 <= a.min() and a.max() <= 1.0:  # in range (so finite): nothing to clip or report
+                return a
         a = check_action(action, self.action_space.shape)
         clipped = np.clip(a, -1.0, 1.0)
         if not np.array_equal(clipped, a):
