@@ -92,19 +92,20 @@ _EQUALITY2 = (0.5 * MAX_EQUALITY_VIOLATION) ** 2
 
 def surely_valid(d: mujoco.MjData) -> bool:
     """A sufficient condition for :meth:`MujocoTaskEnv._invalid_reason` to find nothing, from one sum of squares
-    ``x @ x`` per array (a few microseconds, where the full check's reductions and masks take tens): a finite sum of
+    ``x.dot(x)`` per array (about 10 us, where the full check's reductions and masks take 60-80): a finite sum of
     squares bounds every element (so the element sum of ``qpos``, ``act``, ``sensordata`` is finite too), one below
     ``(MAX / 2)^2`` bounds ``max |x|`` below the check's limit, and every constraint's ``efc_pos`` bounds the
     equality rows'. NaN or inf fail it. False only means "run the full check", which says why (or finds nothing)."""
     qpos, act, sensordata = d.qpos, d.act, d.sensordata
-    if not (math.isfinite(qpos @ qpos) and math.isfinite(act @ act) and math.isfinite(sensordata @ sensordata)):
+    if not (math.isfinite(qpos.dot(qpos)) and math.isfinite(act.dot(act))
+            and math.isfinite(sensordata.dot(sensordata))):
         return False
     qvel, passive, actuator = d.qvel, d.qfrc_passive, d.actuator_force
-    if not (qvel @ qvel < _SPEED2 and passive @ passive < _FORCE2 and actuator @ actuator < _FORCE2):
+    if not (qvel.dot(qvel) < _SPEED2 and passive.dot(passive) < _FORCE2 and actuator.dot(actuator) < _FORCE2):
         return False
     if d.nefc:
         pos, force = d.efc_pos, d.efc_force
-        return bool(pos @ pos < _EQUALITY2 and force @ force < _FORCE2)
+        return bool(pos.dot(pos) < _EQUALITY2 and force.dot(force) < _FORCE2)
     return True
 
 
