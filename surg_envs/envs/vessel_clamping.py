@@ -15,7 +15,8 @@ from surg_envs.geometry import camera as cam_geom
 from surg_envs.models import clamping as scene
 from surg_envs.models.trocar import SHAFT_LENGTH
 from surg_envs.sensors.camera import Camera
-from surg_envs.sensors.laser_features import PAPER_TARGET, FeatureReading, LaserFeatureTracker, feature_error, image_features
+from surg_envs.sensors.laser_features import (PAPER_TARGET, FeatureReading, LaserFeatureTracker, _features, _wrap,
+                                              image_features)
 from surg_envs.sensors.laser_spot import LaserSpots
 from surg_envs.tasks.reward_terms import RewardTerms
 from surg_envs.validation import check_bool, check_choice, check_int, check_number, check_range_pair, check_vector
@@ -34,6 +35,7 @@ CAMERA_POS_RANGE = ((0.085, 0.105), (-0.085, -0.065), (0.245, 0.26))
 CAMERA_LOOK_JITTER = 0.01  # m, half-width of the look-at box around the vessel centre
 CAVITY = ((-0.24, 0.34), (-0.24, 0.24), (0.13, 0.29))
 MIN_CLEARANCE_START = 0.02  # m between the open jaws and the organ top at the largest starting depth
+LED_OCCLUDERS = (0, scene.TISSUE_GROUP, scene.JAW_GROUP)  # geom groups that can hide the LED from the endoscope
 
 
 def _box_pair(name, value, lo, hi):
@@ -250,6 +252,7 @@ class VesselClampingEnv(MujocoTaskEnv):
         self.tolerances = np.array([check_number("tol_uv_px", tol_uv_px, 0.1, 100.0)] * 2
                                    + [check_number("tol_alpha_px", tol_alpha_px, 0.1, 100.0),
                                       check_number("tol_phi_deg", tol_phi_deg, 0.1, 90.0) * DEG])
+        self._tolerance_list = self.tolerances.tolist()
         self.tissue_force_limit = check_number("tissue_force_limit", tissue_force_limit, 0.01, 1e3)
         self.tissue_force_hard_limit = check_number("tissue_force_hard_limit", tissue_force_hard_limit,
                                                     self.tissue_force_limit, 1e4)
@@ -335,6 +338,8 @@ class VesselClampingEnv(MujocoTaskEnv):
         self._cost = 0.0
         self._action = np.zeros(7)
         self._clamp_point = np.zeros(3)
+        self._err = [0.0] * 4
+        self._opening = self.clamp.jaw_opening()
 
     @property
     def physics(self):
@@ -447,28 +452,34 @@ class VesselClampingEnv(MujocoTaskEnv):
         self.clamp.set_jaw_command(self._closure)
 
     def _sense(self) -> None:
-        """Spots, LED and features from the current state; contacts and the task flags."""
+        """Spots, LED and features from the current state; contacts and the task flags (on Python floats where
+        NumPy calls on 2- to 4-vectors would cost more than the arithmetic; the same operations)."""
         self.arm.measure()
         d = self.data
         spot = self.spots.update(d)
-        led = d.site_xpos[self.clamp.led_sid]
-        led_uv, led_in = self.endoscope.project(d, led[None])
-        self._led_occluded = bool(led_in[0]) and not bool(
-            self.endoscope.unoccluded(d, led[None], [0, scene.TISSUE_GROUP, scene.JAW_GROUP],
-                                      bodyexclude=self.clamp.tip_bid, tolerance=1.5e-3)[0])
-        visible = np.array([spot.visible[0], spot.visible[1], bool(led_in[0]) and not self._led_occluded])
+        led = d.site_xpos[self.clamp.led_sid][None]
+        led_uv, led_in = self.endoscope.project(d, led)
+        led_in = bool(led_in[0])
+        self._led_occluded = led_in and not bool(
+            self.endoscope.unoccluded(d, led, LED_OCCLUDERS, bodyexclude=self.clamp.tip_bid, tolerance=1.5e-3)[0])
+        spot_visible = spot.visible.tolist()
+        visible = [spot_visible[0], spot_visible[1], led_in and not self._led_occluded]
         if self.spot_dropout_prob > 0.0:
-            visible &= self.np_random.random(3) >= self.spot_dropout_prob
-        points = np.concatenate((spot.uv, led_uv))
-        points[np.isnan(points)] = 0.0  # no image (uv is never infinite)
-        self._reading = self.tracker.measure(points, visible, self.np_random)
+            visible = (np.array(visible) & (self.np_random.random(3) >= self.spot_dropout_prob)).tolist()
+        uv = spot.uv.tolist() + led_uv.tolist()
+        points = [[0.0 if x != x else x for x in row] for row in uv]  # no image: 0 (uv is never infinite)
+        self._reading = self.tracker.measure_rows(points, visible, self.np_random)
         self._spot = spot
-        if spot.hit.all() and spot.in_image.all() and led_in[0]:
-            self._s_true = image_features(spot.uv[0], spot.uv[1], led_uv[0])
+        hit = all(spot.hit.tolist())
+        if hit and all(spot.in_image.tolist()) and led_in:
+            (u1, v1), (u2, v2), (u3, v3) = uv
+            self._s_true = np.array(_features(u1, v1, u2, v2, u3, v3))
         self._contacts = c = self.clamp.contacts()
-        err = np.abs(feature_error(self._target, self._s_true))
-        self._converged = bool(np.all(err <= self.tolerances) and spot.hit.all())
-        opening = self.clamp.jaw_opening()
+        target, s = self._target.tolist(), self._s_true.tolist()
+        # feature_error(target, s): phi wrapped to (-pi, pi]
+        self._err = err = [target[0] - s[0], target[1] - s[1], target[2] - s[2], _wrap(target[3] - s[3])]
+        self._converged = all(abs(e) <= tol for e, tol in zip(err, self._tolerance_list)) and hit
+        self._opening = opening = self.clamp.jaw_opening()
         lo, hi = self.clamp_opening_m
         self._clamped = bool(self._converged and self._closure >= 0.99 and c["jaw_on_vessel"].all()
                              and lo <= opening <= hi and c["squeeze_N"].min() >= self.clamp_min_squeeze)
@@ -484,7 +495,7 @@ class VesselClampingEnv(MujocoTaskEnv):
         state = np.empty(self.layout.size, dtype=np.float32)
         state[sl["target"]] = self._target
         self.arm.write_sensor(state, sl, self.np_random)
-        state[sl["jaw_opening"]] = self.clamp.jaw_opening()
+        state[sl["jaw_opening"]] = self._opening
         self.arm.write_kinematics(state, sl, self.np_random)
         state[sl["image_size"]] = (self.image_width, self.image_height)
         if self.privileged:
@@ -503,7 +514,7 @@ class VesselClampingEnv(MujocoTaskEnv):
         return obs
 
     def _info(self) -> dict:
-        err = feature_error(self._target, self._s_true)
+        err = np.array(self._err)  # feature_error(target, s_true), from _sense
         c = self._contacts
         spot = self._spot
         return {
@@ -512,15 +523,15 @@ class VesselClampingEnv(MujocoTaskEnv):
             "features_true": self._s_true.copy(),
             "target": self._target.copy(),
             "feature_error": err,
-            "feature_error_px": float(math.hypot(err[0], err[1])),
-            "alpha_error_px": float(abs(err[2])),
-            "phi_error_deg": float(abs(err[3]) / DEG),
+            "feature_error_px": math.hypot(self._err[0], self._err[1]),
+            "alpha_error_px": abs(self._err[2]),
+            "phi_error_deg": abs(self._err[3]) / DEG,
             "features_converged": self._converged,
             "marker_visible": self._reading.visible.copy(),
             "spot_in_image": spot.in_image.copy(),
             "spot_occluded": spot.occluded.copy(),
             "led_occluded": self._led_occluded,
-            "jaw_opening_m": self.clamp.jaw_opening(),
+            "jaw_opening_m": self._opening,
             "jaw_command": self._closure,
             "jaw_on_vessel": c["jaw_on_vessel"].copy(),
             "squeeze_N": c["squeeze_N"].copy(),

@@ -260,6 +260,11 @@ class ClampingPhysics:
         self.is_tissue[self.organ_geom] = True
         self.jaw_index = np.full(model.ngeom, -1)
         self.jaw_index[self.jaw_geoms] = (0, 1)
+        # per-step lookups on Python lists and ints (NumPy scalar indexing costs more than the work)
+        self._jaw_qadr = tuple(self.jaw_qadr.tolist())
+        self._jaw_index = self.jaw_index.tolist()
+        self._is_tissue = self.is_tissue.tolist()
+        self._is_vessel = self.is_vessel.tolist()
         self.led_sid = _id(model, J.mjOBJ_SITE, "led")
         self.tip_bid = _id(model, J.mjOBJ_BODY, "tool_tip")
         self._f6 = np.zeros(6)
@@ -270,7 +275,9 @@ class ClampingPhysics:
 
     def jaw_opening(self) -> float:
         """Distance between the jaws' inner faces (m)."""
-        return float(self.data.qpos[self.jaw_qadr].sum())
+        i, j = self._jaw_qadr
+        qpos = self.data.qpos
+        return qpos.item(i) + qpos.item(j)  # what NumPy's sum of the two adds
 
     def vessel_axis(self) -> np.ndarray:
         """The vessel's axis now: ``(segments + 1, 3)`` world points (segment starts and the far end)."""
@@ -288,21 +295,23 @@ class ClampingPhysics:
         on = np.zeros(2, dtype=bool)
         squeeze = np.zeros(2)
         net = np.zeros(3)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            j1, j2 = self.jaw_index[g1], self.jaw_index[g2]
-            if j1 < 0 and j2 < 0:
-                continue
-            jaw, other = (j1, g2) if j1 >= 0 else (j2, g1)
-            if not self.is_tissue[other]:
-                continue
-            mujoco.mj_contactForce(self.model, d, i, self._f6)
-            frame = c.frame.reshape(3, 3)
-            f_world = frame.T @ self._f6[:3]  # force of geom1 on geom2, world frame
-            net += f_world if j1 >= 0 else -f_world  # force of the jaw on the tissue
-            if self.is_vessel[other]:
-                on[jaw] = True
-                squeeze[jaw] += self._f6[0]
+        if d.ncon:
+            contact = d.contact  # the contact arrays, read once (not one struct per contact)
+            jaw_index, is_tissue, is_vessel, frames = self._jaw_index, self._is_tissue, self._is_vessel, None
+            for i, (g1, g2) in enumerate(zip(contact.geom1.tolist(), contact.geom2.tolist())):
+                j1, j2 = jaw_index[g1], jaw_index[g2]
+                if j1 < 0 and j2 < 0:
+                    continue
+                jaw, other = (j1, g2) if j1 >= 0 else (j2, g1)
+                if not is_tissue[other]:
+                    continue
+                mujoco.mj_contactForce(self.model, d, i, self._f6)
+                if frames is None:
+                    frames = contact.frame
+                f_world = frames[i].reshape(3, 3).T @ self._f6[:3]  # force of geom1 on geom2, world frame
+                net += f_world if j1 >= 0 else -f_world  # force of the jaw on the tissue
+                if is_vessel[other]:
+                    on[jaw] = True
+                    squeeze[jaw] += self._f6[0]
         return {"jaw_on_vessel": on, "squeeze_N": squeeze, "tissue_force": net,
                 "tissue_force_N": float(np.linalg.norm(net))}

@@ -246,6 +246,11 @@ class LaserFeatureTracker:
         :meth:`_add_noise` (the same draw) and Eq. 6 by :func:`_features`."""
         rows = np.array(points, dtype=float).reshape(3, 2).tolist()
         flags = np.asarray(visible, dtype=bool).reshape(3).tolist()
+        return self.measure_rows(rows, flags, rng)
+
+    def measure_rows(self, rows: list, flags: list, rng: np.random.Generator | None = None) -> FeatureReading:
+        """:meth:`measure` of marker images already as Python lists: ``rows`` three ``(u, v)`` pairs of floats,
+        ``flags`` three bools (the per-step caller's form, without the conversions)."""
         w, h = self.width, self.height
         vis = []
         for (u, v), flag in zip(rows, flags):
