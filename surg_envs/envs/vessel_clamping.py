@@ -14,7 +14,7 @@ from surg_envs.envs.trocar_arm import ARM_KWARGS, RESET_OPTIONS, REWARD_WEIGHTS,
 from surg_envs.geometry import camera as cam_geom
 from surg_envs.models import clamping as scene
 from surg_envs.models.trocar import SHAFT_LENGTH
-from surg_envs.sensors.camera import Camera
+from surg_envs.sensors.camera import Camera, _group_mask
 from surg_envs.sensors.laser_features import (PAPER_TARGET, FeatureReading, LaserFeatureTracker, _features, _wrap,
                                               image_features)
 from surg_envs.sensors.laser_spot import LaserSpots
@@ -36,6 +36,7 @@ CAMERA_LOOK_JITTER = 0.01  # m, half-width of the look-at box around the vessel 
 CAVITY = ((-0.24, 0.34), (-0.24, 0.24), (0.13, 0.29))
 MIN_CLEARANCE_START = 0.02  # m between the open jaws and the organ top at the largest starting depth
 LED_OCCLUDERS = (0, scene.TISSUE_GROUP, scene.JAW_GROUP)  # geom groups that can hide the LED from the endoscope
+_LED_OCCLUDER_MASK = _group_mask(LED_OCCLUDERS, "LED_OCCLUDERS")
 
 
 def _box_pair(name, value, lo, hi):
@@ -457,16 +458,15 @@ class VesselClampingEnv(MujocoTaskEnv):
         self.arm.measure()
         d = self.data
         spot = self.spots.update(d)
-        led = d.site_xpos[self.clamp.led_sid][None]
-        led_uv, led_in = self.endoscope.project(d, led)
-        led_in = bool(led_in[0])
-        self._led_occluded = led_in and not bool(
-            self.endoscope.unoccluded(d, led, LED_OCCLUDERS, bodyexclude=self.clamp.tip_bid, tolerance=1.5e-3)[0])
+        led = [d.site_xpos[self.clamp.led_sid].tolist()]
+        led_uv, (led_in,) = self.endoscope.project_rows(d, led)
+        self._led_occluded = led_in and not self.endoscope.unoccluded_rows(
+            d, led, _LED_OCCLUDER_MASK, bodyexclude=self.clamp.tip_bid, tolerance=1.5e-3)[0]
         spot_visible = spot.visible.tolist()
         visible = [spot_visible[0], spot_visible[1], led_in and not self._led_occluded]
         if self.spot_dropout_prob > 0.0:
             visible = (np.array(visible) & (self.np_random.random(3) >= self.spot_dropout_prob)).tolist()
-        uv = spot.uv.tolist() + led_uv.tolist()
+        uv = spot.uv.tolist() + [list(led_uv[0])]
         points = [[0.0 if x != x else x for x in row] for row in uv]  # no image: 0 (uv is never infinite)
         self._reading = self.tracker.measure_rows(points, visible, self.np_random)
         self._spot = spot
@@ -552,7 +552,9 @@ class VesselClampingEnv(MujocoTaskEnv):
 
     def _reward_terms(self, info: dict, terminated: bool) -> dict[str, float]:
         e = np.minimum((info["feature_error"] / FEATURE_SCALE) ** 2, 25.0)
-        return {"features": float(e.mean()), "visibility": float(1.0 - self._reading.visible.mean()),
+        # the means as NumPy's mean takes them (its sum, then one division), without its wrapper's cost
+        return {"features": float(np.add.reduce(e)) / 4.0,
+                "visibility": 1.0 - sum(self._reading.visible.tolist()) / 3.0,
                 "tissue_force": (self._contacts["tissue_force_N"] / self.tissue_force_limit) ** 2,
                 "clamp": 1.0 if self._clamped else 0.0, **self.arm.reward_terms(self._action[:6])}
 

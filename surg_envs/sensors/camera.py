@@ -139,12 +139,19 @@ class Camera:
         if not 0 < len(pts) <= _FEW:
             uv, in_front = cam_geom.project(pts, cam_pos, cam_xmat, K)
             return uv, in_front & cam_geom.in_image(uv, self.width, self.height)
-        cx, cy, cz = cam_pos.tolist()
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = cam_xmat.tolist()
+        uv, ok = self.project_rows(data, pts.tolist(), K)
+        return np.array(uv), np.array(ok)
+
+    def project_rows(self, data: mujoco.MjData, points: list, K: np.ndarray | None = None) -> tuple[list, list]:
+        """:meth:`project` of a few points given as ``[x, y, z]`` lists, on Python floats: a list of ``(u, v)``
+        pairs (NaN where no image) and a list of in-image flags."""
+        K = self._intrinsics() if K is None else np.asarray(K, dtype=float)
+        cx, cy, cz = data.cam_xpos[self.cam_id].tolist()
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = data.cam_xmat[self.cam_id].tolist()
         (k00, k01, k02), (_, k11, k12), _ = K.tolist()
         near, w, h = cam_geom.DEFAULT_NEAR, self.width, self.height
         uv, ok = [], []
-        for px, py, pz in pts.tolist():
+        for px, py, pz in points:
             dx, dy, dz = px - cx, py - cy, pz - cz
             depth = -(dx * r02 + dy * r12 + dz * r22)  # camera frame: x right, y up, looking along -z
             if depth > near:  # False for NaN
@@ -156,21 +163,27 @@ class Camera:
             else:
                 uv.append((math.nan, math.nan))
                 ok.append(False)
-        return np.array(uv), np.array(ok)
+        return uv, ok
 
     def unoccluded(self, data: mujoco.MjData, points, geomgroups: Sequence[int] | None = None,
                    bodyexclude: int = -1, tolerance: float = 1e-3) -> np.ndarray:
         """``(N,)`` bool: nothing of ``geomgroups`` (None: every geom) lies on the line of sight from the camera to
         each world point closer than ``distance - tolerance`` (m); geoms of body ``bodyexclude`` are ignored."""
-        mask = _group_mask(geomgroups, "geomgroups")
-        origin = data.cam_xpos[self.cam_id].copy()
-        cx, cy, cz = origin.tolist()
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2:
             pts = np.atleast_2d(pts)
+        return np.array(self.unoccluded_rows(data, pts.tolist(), _group_mask(geomgroups, "geomgroups"), bodyexclude,
+                                             tolerance), dtype=bool)
+
+    def unoccluded_rows(self, data: mujoco.MjData, points: list, mask: np.ndarray | None, bodyexclude: int = -1,
+                        tolerance: float = 1e-3) -> list:
+        """:meth:`unoccluded` of points given as ``[x, y, z]`` lists with a ready geom group ``mask`` (None: every
+        geom): a list of bools."""
+        origin = data.cam_xpos[self.cam_id].copy()
+        cx, cy, cz = origin.tolist()
         out = []
         gid, model, bodyexclude = self._gid, self.model, int(bodyexclude)
-        for px, py, pz in pts.tolist():
+        for px, py, pz in points:
             dx, dy, dz = px - cx, py - cy, pz - cz
             dist = math.sqrt(dx * dx + dy * dy + dz * dz)
             if dist < 1e-9:
@@ -179,7 +192,7 @@ class Camera:
             hit = mujoco.mj_ray(model, data, origin, np.array((dx / dist, dy / dist, dz / dist)), mask, 1,
                                 bodyexclude, gid)
             out.append(not (0.0 <= hit < dist - tolerance))
-        return np.array(out, dtype=bool)
+        return out
 
     # -------------------------------------------------------------- images
     def _ensure_renderer(self) -> mujoco.Renderer:

@@ -76,7 +76,7 @@ class LaserSpots:
         self.max_range = float(max_range)
         self.camera = camera
         self.occluder_groups = None if occluder_groups is None else tuple(occluder_groups)
-        _group_mask(self.occluder_groups, "occluder_groups")
+        self._occluder_mask = _group_mask(self.occluder_groups, "occluder_groups")
         self.occlusion_tolerance = float(occlusion_tolerance)
         self.marker_sids = self.marker_mocap = None
         if markers is not None:
@@ -113,7 +113,6 @@ class LaserSpots:
         """Cast every beam, move the markers to the spots (parked out of view where nothing was hit) and, with a
         camera, project them and test their line of sight."""
         point_list, hit, dist, geom = self._cast(data)
-        points = np.array(point_list)
         if self.marker_sids is not None:
             park = PARK.tolist()
             pos = [p if h else park for p, h in zip(point_list, hit)]
@@ -122,17 +121,18 @@ class LaserSpots:
             data.site_xpos[self.marker_sids] = pos
         occluded = [False] * self.n
         if self.camera is not None:
-            uv, in_image = self.camera.project(data, points)
-            in_image = [f and h for f, h in zip(in_image.tolist(), hit)]
+            uv, in_image = self.camera.project_rows(data, point_list)
+            uv = np.array(uv)
+            in_image = [f and h for f, h in zip(in_image, hit)]
             check = [k for k in range(self.n) if in_image[k]]
             if check:
-                clear = self.camera.unoccluded(data, [point_list[k] for k in check], self.occluder_groups,
-                                               tolerance=self.occlusion_tolerance)
-                for k, c in zip(check, clear.tolist()):
+                clear = self.camera.unoccluded_rows(data, [point_list[k] for k in check], self._occluder_mask,
+                                                    tolerance=self.occlusion_tolerance)
+                for k, c in zip(check, clear):
                     occluded[k] = not c
         else:
             uv = np.full((self.n, 2), np.nan)
             in_image = [False] * self.n
         visible = [f and not o for f, o in zip(in_image, occluded)]
-        return SpotReading(points, np.array(hit), np.array(dist), np.array(geom, dtype=int), uv,
+        return SpotReading(np.array(point_list), np.array(hit), np.array(dist), np.array(geom, dtype=int), uv,
                            np.array(in_image), np.array(occluded), np.array(visible))
