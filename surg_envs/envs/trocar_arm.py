@@ -330,7 +330,6 @@ class TrocarArm:
 
     def write_kinematics(self, obs: np.ndarray, slices: dict, rng: np.random.Generator) -> None:
         p, d = self.physics, self.physics.data
-        k = tm.noise_size(False, self.joint_position_noise_std, self.joint_velocity_noise_std)
         # legacy: world frame; random placement: the robot base frame (the base is translated, not rotated)
         tip = d.site_xpos[p.tip_sid] if self.port_placement == "legacy" else \
             d.site_xpos[p.tip_sid] - self.base_position
@@ -351,6 +350,7 @@ class TrocarArm:
             quat = self._quat
             obs[slices["tip_quat"]] = quat if quat[0] >= 0 else -quat
             return
+        k = tm.noise_size(False, self.joint_position_noise_std, self.joint_velocity_noise_std)
         tm.write_kinematic_blocks(obs[None], slices, p.joint_positions()[None], p.joint_velocities()[None],
                                   self.joint_position_noise_std, self.joint_velocity_noise_std, tip[None],
                                   self._quat[None], rng.standard_normal(k)[None] if k else None)

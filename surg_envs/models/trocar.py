@@ -88,6 +88,16 @@ class TrocarPhysics:
         self._site_xmat = data.site_xmat
         self._site_xpos = data.site_xpos
         self._subtree_com = data.subtree_com
+        # views for update_jacobian (MjData's arrays never move): R^T of the tip, the arm's Jacobian columns (a
+        # slice where the arm's dofs are consecutive, the first ones in these scenes), J_N's halves, diag(L)
+        self._tip_rt = data.site_xmat[self.tip_sid].reshape(3, 3).T
+        d0 = int(self.arm_dadr[0])
+        if self.arm_dadr.tolist() == list(range(d0, d0 + 6)):
+            self._jacp_arm, self._jacr_arm = self._jacp[:, d0:d0 + 6], self._jacr[:, d0:d0 + 6]
+        else:
+            self._jacp_arm = self._jacr_arm = None
+        self._jac_top, self._jac_bottom, self._jac_t = self._jac[:3], self._jac[3:], self._jac.T
+        self._chol_diag = self._chol.reshape(36)[::7]
 
     # ------------------------------------------------------------ parameters
     def set_wall(self, stiffness: float, damping: float, friction: float) -> None:
@@ -178,17 +188,21 @@ class TrocarPhysics:
         and :attr:`abs_det_jacobian` (``|det J_N|``, the manipulability used for singularity detection)."""
         jac = self._jac
         mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self.tip_sid)
-        rt = self._site_xmat[self.tip_sid].reshape(3, 3).T
-        np.matmul(rt, self._jacp[:, self.arm_dadr], out=jac[:3])
-        np.matmul(rt, self._jacr[:, self.arm_dadr], out=jac[3:])
-        np.matmul(jac.T, jac, out=self._chol)
+        rt = self._tip_rt
+        if self._jacp_arm is not None:
+            np.matmul(rt, self._jacp_arm, out=self._jac_top)
+            np.matmul(rt, self._jacr_arm, out=self._jac_bottom)
+        else:
+            np.matmul(rt, self._jacp[:, self.arm_dadr], out=self._jac_top)
+            np.matmul(rt, self._jacr[:, self.arm_dadr], out=self._jac_bottom)
+        np.matmul(self._jac_t, jac, out=self._chol)
         mujoco.mju_cholFactor(self._chol, 1e-12)
-        self.abs_det_jacobian = math.prod(self._chol.flat[::7].tolist())  # |det J| = prod(diag L)
+        self.abs_det_jacobian = math.prod(self._chol_diag.tolist())  # |det J| = prod(diag L)
 
     def joint_velocity_for(self, tip_twist: np.ndarray) -> np.ndarray:
         """Eq. 4's ``J_N^{-1}``: joint velocities giving ``tip_twist`` (F_c), using the factor of
         :meth:`update_jacobian` (the normal equations ``J^T J q_dot = J^T r``; exact for a non-singular J)."""
-        np.matmul(self._jac.T, tip_twist, out=self._rhs)
+        np.matmul(self._jac_t, tip_twist, out=self._rhs)
         mujoco.mju_cholSolve(self._qdot, self._chol, self._rhs)
         return self._qdot.copy()
 
