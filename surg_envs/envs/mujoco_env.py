@@ -389,7 +389,10 @@ class MujocoTaskEnv(gym.Env):
 
     # ------------------------------------------------------------------ physics
     def _warnings_total(self) -> int:
-        return int(self.data.warning.number.sum())  # a live view into mjData.warning
+        view = self.__dict__.get("_warning_numbers")
+        if view is None or view[0] is not self.data:  # a live view into mjData.warning's counters, kept per data
+            view = self._warning_numbers = (self.data, self.data.warning.number)
+        return sum(view[1].tolist())
 
     def _reset_warnings(self) -> None:
         self._warning_count = self._warnings_total()
@@ -403,8 +406,10 @@ class MujocoTaskEnv(gym.Env):
         total = self._warnings_total()
         stable = total == self._warning_count
         self._warning_count = total
-        if stable and self.model.na and not math.isfinite(float(self.data.act.sum())):
-            stable = False
+        if stable and self.model.na:
+            act = self.data.act  # a finite sum of squares bounds the sum; only otherwise is the sum taken
+            if not math.isfinite(act.dot(act)) and not math.isfinite(float(act.sum())):
+                stable = False
         return stable
 
     # ----------------------------------------------------------------- actions
@@ -450,6 +455,7 @@ class MujocoTaskEnv(gym.Env):
     def __getstate__(self):
         state = self.__dict__.copy()
         state["_renderer"] = None
+        state.pop("_warning_numbers", None)  # a view into this process's MjData
         return state
 
     def __setstate__(self, state):
