@@ -81,6 +81,8 @@ def _all_finite(obs) -> bool:
     """Whether an observation (an array, or a dict of arrays such as pixels + state) holds only finite values."""
     if isinstance(obs, dict):
         return all(_all_finite(v) for v in obs.values())
+    if type(obs) is np.ndarray:  # np.sum's reduction without its Python wrapper
+        return math.isfinite(float(np.add.reduce(obs, axis=None, dtype=np.float64)))
     return math.isfinite(float(np.sum(obs, dtype=np.float64)))
 
 

@@ -185,6 +185,9 @@ class TrocarArm:
         self._qslice = _as_slice(p.arm_qadr)
         self._dslice = _as_slice(p.arm_dadr)
         self._kinematic_noise = tm.noise_size(False, self.joint_position_noise_std, self.joint_velocity_noise_std)
+        both = self.joint_position_noise_std > 0 and self.joint_velocity_noise_std > 0
+        self._joint_noise_std = np.array([self.joint_position_noise_std] * 6 + [self.joint_velocity_noise_std] * 6) \
+            if both else None
 
     @property
     def command_limits(self) -> np.ndarray:
@@ -340,12 +343,15 @@ class TrocarArm:
             jp, jv = slices["joint_pos"], slices["joint_vel"]
             obs[jp] = d.qpos[self._qslice]
             obs[jv] = d.qvel[self._dslice]
-            k = 0
-            if self.joint_position_noise_std > 0:
-                obs[jp] += 0.0 + self.joint_position_noise_std * normals[:6]
-                k = 6
-            if self.joint_velocity_noise_std > 0:
-                obs[jv] += 0.0 + self.joint_velocity_noise_std * normals[k:k + 6]
+            if self._joint_noise_std is not None and jp.stop == jv.start:  # both noisy blocks in one operation
+                obs[jp.start:jv.stop] += np.add(normals * self._joint_noise_std, 0.0)
+            else:
+                k = 0
+                if self.joint_position_noise_std > 0:
+                    obs[jp] += 0.0 + self.joint_position_noise_std * normals[:6]
+                    k = 6
+                if self.joint_velocity_noise_std > 0:
+                    obs[jv] += 0.0 + self.joint_velocity_noise_std * normals[k:k + 6]
             obs[slices["tip_pos"]] = tip
             quat = self._quat
             obs[slices["tip_quat"]] = quat if quat[0] >= 0 else -quat

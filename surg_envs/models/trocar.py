@@ -38,8 +38,8 @@ class TrocarPhysics:
     def joint_velocities(self) -> np.ndarray:
         return self.data.qvel[self.arm_dadr]
 
-    def set_joint_velocity_command(self, qdot: np.ndarray) -> None:
-        self.data.ctrl[self.arm_act] = qdot
+    def set_joint_velocity_command(self, qdot) -> None:
+        self.data.ctrl[self._act_index] = qdot
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
         self.model, self.data = model, data
@@ -49,6 +49,8 @@ class TrocarPhysics:
         self.arm_dadr = np.array([model.jnt_dofadr[j] for j in jids])
         aids = [_id(model, J.mjOBJ_ACTUATOR, n) for n in ARM_ACTUATORS]
         self.arm_act = np.array(aids)
+        a0 = aids[0]
+        self._act_index = slice(a0, a0 + 6) if aids == list(range(a0, a0 + 6)) else self.arm_act
         self.arm_actadr = np.array([model.actuator_actadr[a] for a in aids])
         self.joint_range = model.jnt_range[jids].copy()
         self.joint_velocity_limit = model.actuator_ctrlrange[aids, 1].copy()

@@ -223,7 +223,7 @@ class LaserFeatureTracker:
 
     def reset(self) -> None:
         """Forget the held values (start of an episode)."""
-        self._last = np.zeros(4)
+        self._last = [0.0] * 4  # the held values, as floats
 
     def _visible(self, points: np.ndarray, visible) -> np.ndarray:
         mask = np.asarray(visible, dtype=bool).reshape(3) & np.all(np.isfinite(points), axis=1)
@@ -263,7 +263,7 @@ class LaserFeatureTracker:
             noisy = [(u + nu, v + nv) if ok else (0.0, 0.0) for (u, v), (nu, nv), ok in zip(rows, noise, vis)]
         else:
             noisy = [(u, v) if ok else (0.0, 0.0) for (u, v), ok in zip(rows, vis)]
-        s = list(self._last.tolist()) if self.hold == "last" else [0.0] * 4
+        s = list(self._last) if self.hold == "last" else [0.0] * 4
         valid = [False] * 4
         if vis[0] and vis[1]:
             (u1, v1), (u2, v2), (u3, v3) = noisy
@@ -276,6 +276,6 @@ class LaserFeatureTracker:
                 if vis[2]:
                     s[ALPHA] = alpha
                     valid[ALPHA] = True
+        self._last = s
         s = np.array(s)
-        self._last = s.copy()
         return FeatureReading(s=s, valid=np.array(valid), points=np.array(noisy), visible=np.array(vis))
