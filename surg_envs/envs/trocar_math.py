@@ -64,11 +64,12 @@ def closure_error(incision: np.ndarray, tip: np.ndarray, z_axis: np.ndarray):
     """Distance from the incision point to the shaft axis (m): the trocar constraint's violation. One env (1-D
     inputs) gives a float computed in Python floats, a batch ``(N, 3)`` an ``(N,)`` array (the difference of squares
     cancels, so the two paths agree to ~1e-14 m, not bit for bit)."""
-    r = incision - tip
-    if r.ndim == 1:
-        r, a = r.tolist(), z_axis.tolist()
+    if incision.ndim == 1:  # the difference on floats: the same subtractions as NumPy's
+        (x0, x1, x2), (t0, t1, t2) = incision.tolist(), tip.tolist()
+        r, a = (x0 - t0, x1 - t1, x2 - t2), z_axis.tolist()
         dot = r[0] * a[0] + r[1] * a[1] + r[2] * a[2]
         return math.sqrt(max(0.0, r[0] ** 2 + r[1] ** 2 + r[2] ** 2 - dot * dot))
+    r = incision - tip
     dot = r[:, 0] * z_axis[:, 0] + r[:, 1] * z_axis[:, 1] + r[:, 2] * z_axis[:, 2]
     return np.sqrt(np.maximum(0.0, r[:, 0] ** 2 + r[:, 1] ** 2 + r[:, 2] ** 2 - dot * dot))
 

@@ -314,4 +314,4 @@ class ClampingPhysics:
                     on[jaw] = True
                     squeeze[jaw] += self._f6[0]
         return {"jaw_on_vessel": on, "squeeze_N": squeeze, "tissue_force": net,
-                "tissue_force_N": float(np.linalg.norm(net))}
+                "tissue_force_N": math.sqrt(net.dot(net))}  # np.linalg.norm's own arithmetic, without its checks
