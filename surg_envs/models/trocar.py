@@ -166,7 +166,7 @@ class TrocarPhysics:
 
     def incision_displacement(self) -> np.ndarray:
         """Lateral (world x, y) displacement of the incision point from its rest position (m)."""
-        return self.data.qpos[self.wall_qadr].copy()
+        return self.data.qpos[self.wall_qadr]  # fancy indexing: a new array
 
     def closure_error(self) -> float:
         """Distance from the incision point to the shaft axis (m): the trocar constraint's violation."""

@@ -115,7 +115,7 @@ class LaserSpots:
         point_list, hit, dist, geom = self._cast(data)
         if self.marker_sids is not None:
             park = PARK.tolist()
-            pos = [p if h else park for p, h in zip(point_list, hit)]
+            pos = np.array([p if h else park for p, h in zip(point_list, hit)])
             data.mocap_pos[self.marker_mocap] = pos
             # the markers are drawn from site_xpos: update it now rather than at the next mj_kinematics
             data.site_xpos[self.marker_sids] = pos
