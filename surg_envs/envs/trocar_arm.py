@@ -181,6 +181,7 @@ class TrocarArm:
         self._limit_list = p.joint_velocity_limit.tolist()
         self._q_low_list, self._q_high_list = self._q_low.tolist(), self._q_high.tolist()
         self._weight_list = self.tool_weight.tolist()
+        self._ft_list = self.true_ft.tolist()  # the true wrench as floats (measure() keeps both)
         self._min_det = SINGULAR_FRACTION * self._home_det
         self._qslice = _as_slice(p.arm_qadr)
         self._dslice = _as_slice(p.arm_dadr)
