@@ -81,7 +81,34 @@ def _all_finite(obs) -> bool:
     """Whether an observation (an array, or a dict of arrays such as pixels + state) holds only finite values."""
     if isinstance(obs, dict):
         return all(_all_finite(v) for v in obs.values())
+    if type(obs) is np.ndarray:  # np.sum's reduction without its Python wrapper
+        return math.isfinite(float(np.add.reduce(obs, axis=None, dtype=np.float64)))
     return math.isfinite(float(np.sum(obs, dtype=np.float64)))
+
+
+#: thresholds of :func:`surely_valid`: a sum of squares below ``(MAX / 2)^2`` clears an array of the matching check
+_SPEED2 = (0.5 * MAX_SPEED) ** 2
+_FORCE2 = (0.5 * MAX_FORCE) ** 2
+_EQUALITY2 = (0.5 * MAX_EQUALITY_VIOLATION) ** 2
+
+
+def surely_valid(d: mujoco.MjData) -> bool:
+    """A sufficient condition for :meth:`MujocoTaskEnv._invalid_reason` to find nothing, from one sum of squares
+    ``x.dot(x)`` per array (about 10 us, where the full check's reductions and masks take 60-80): a finite sum of
+    squares bounds every element (so the element sum of ``qpos``, ``act``, ``sensordata`` is finite too), one below
+    ``(MAX / 2)^2`` bounds ``max |x|`` below the check's limit, and every constraint's ``efc_pos`` bounds the
+    equality rows'. NaN or inf fail it. False only means "run the full check", which says why (or finds nothing)."""
+    qpos, act, sensordata = d.qpos, d.act, d.sensordata
+    if not (math.isfinite(qpos.dot(qpos)) and math.isfinite(act.dot(act))
+            and math.isfinite(sensordata.dot(sensordata))):
+        return False
+    qvel, passive, actuator = d.qvel, d.qfrc_passive, d.actuator_force
+    if not (qvel.dot(qvel) < _SPEED2 and passive.dot(passive) < _FORCE2 and actuator.dot(actuator) < _FORCE2):
+        return False
+    if d.nefc:
+        pos, force = d.efc_pos, d.efc_force
+        return bool(pos.dot(pos) < _EQUALITY2 and force.dot(force) < _FORCE2)
+    return True
 
 
 def substeps_for(control_freq: float, physics_dt: float) -> int:
@@ -285,8 +312,13 @@ class MujocoTaskEnv(gym.Env):
         """``""`` if the new physics state is physically valid, else why not (one line). Generic: non-finite
         state, activation or sensor values; a degree of freedom faster than ``MAX_SPEED``; an equality constraint
         (a closed chain such as the trocar weld) violated by more than ``MAX_EQUALITY_VIOLATION``; a constraint,
-        passive or actuator force above ``MAX_FORCE``. Subclasses may add task-specific checks (call super)."""
+        passive or actuator force above ``MAX_FORCE``. Subclasses may add task-specific checks (call super).
+
+        Every step first runs :func:`surely_valid` (one dot product per array); only a state it cannot clear gets
+        the checks below, which find the reason."""
         d = self.data
+        if surely_valid(d):
+            return ""
         for name in ("qpos", "qvel", "act", "sensordata"):
             arr = getattr(d, name)
             if arr.size and not math.isfinite(float(arr.sum())):
@@ -359,7 +391,10 @@ class MujocoTaskEnv(gym.Env):
 
     # ------------------------------------------------------------------ physics
     def _warnings_total(self) -> int:
-        return int(self.data.warning.number.sum())  # a live view into mjData.warning
+        view = self.__dict__.get("_warning_numbers")
+        if view is None or view[0] is not self.data:  # a live view into mjData.warning's counters, kept per data
+            view = self._warning_numbers = (self.data, self.data.warning.number)
+        return sum(view[1].tolist())
 
     def _reset_warnings(self) -> None:
         self._warning_count = self._warnings_total()
@@ -373,14 +408,20 @@ class MujocoTaskEnv(gym.Env):
         total = self._warnings_total()
         stable = total == self._warning_count
         self._warning_count = total
-        if stable and self.model.na and not math.isfinite(float(self.data.act.sum())):
-            stable = False
+        if stable and self.model.na:
+            act = self.data.act  # a finite sum of squares bounds the sum; only otherwise is the sum taken
+            if not math.isfinite(act.dot(act)) and not math.isfinite(float(act.sum())):
+                stable = False
         return stable
 
     # ----------------------------------------------------------------- actions
     def _clip_action(self, action) -> np.ndarray:
         """Reject NaN/inf and wrong shapes (``ValueError``), clip to [-1, 1] and count clipped actions in
         ``self._n_clipped`` (reported as ``info["n_clipped_actions"]``)."""
+        if type(action) is np.ndarray and action.shape == self.action_space.shape and action.dtype.kind == "f":
+            a = action.astype(np.float64)  # a copy, as np.clip's
+            if -1.0 <= a.min() and a.max() <= 1.0:  # in range (so finite): nothing to clip or report
+                return a
         a = check_action(action, self.action_space.shape)
         clipped = np.clip(a, -1.0, 1.0)
         if not np.array_equal(clipped, a):
@@ -416,6 +457,7 @@ class MujocoTaskEnv(gym.Env):
     def __getstate__(self):
         state = self.__dict__.copy()
         state["_renderer"] = None
+        state.pop("_warning_numbers", None)  # a view into this process's MjData
         return state
 
     def __setstate__(self, state):
