@@ -157,3 +157,94 @@ def test_relative_obs_mode_keeps_only_the_feedback_blocks_with_the_same_values()
     assert gym.make(V2, obs_mode="relative", privileged=True).observation_space.shape == (16 + 19,)
     with pytest.raises(ValueError, match="obs_mode"):
         gym.make(V2, obs_mode="pixels")
+
+
+def _shaped_rollout(action_fn, steps, **kwargs):
+    env = gym.make(V2, horizon_s=steps / 100.0, **kwargs)
+    obs, info0 = env.reset(seed=4)
+    rows = [(0.0, info0)]
+    for _ in range(steps):
+        obs, r, term, trunc, info = env.step(np.asarray(action_fn(obs), dtype=np.float32))
+        rows.append((r, info))
+        if term or trunc:
+            break
+    env.close()
+    return rows, term
+
+
+def test_potential_shaping_is_gamma_phi_next_minus_phi_and_telescopes():
+    """``shaping_scales=(s_mm, s_deg)``: the term is ``gamma Phi(s') - Phi(s)``, ``Phi = -(e_mm / s_mm + e_deg /
+    s_deg)`` from the true errors (Ng et al. 1999), the other terms unchanged; its discounted sum is
+    ``gamma^T Phi(s_T) - Phi(s_0)`` whatever the policy does."""
+    gamma, s_mm, s_deg = 0.8, 2.0, 0.5
+    rng = np.random.default_rng(0)
+    rows, term = _shaped_rollout(lambda o: rng.uniform(-0.3, 0.3, 6), 150, shaping_scales=(s_mm, s_deg),
+                                 shaping_gamma=gamma, action_mode="origin_twist", max_linear_velocity=0.1,
+                                 max_angular_velocity=1.0)
+    assert not term and len(rows) == 151
+    phi = [-(i["position_error_mm"] / s_mm + i["orientation_error_deg"] / s_deg) for _, i in rows]
+    disc = 0.0
+    for t, (r, info) in enumerate(rows[1:]):
+        f = info["reward_terms"]["shaping"]
+        assert f == pytest.approx(gamma * phi[t + 1] - phi[t], rel=1e-9, abs=1e-12)
+        assert info["reward_weights"]["shaping"] == 1.0
+        assert r == pytest.approx(f - math.log1p(info["J_tran"]) - math.log1p(info["J_rot"]), rel=1e-9, abs=1e-12)
+        disc += gamma**t * f
+    assert disc == pytest.approx(gamma**150 * phi[-1] - phi[0], rel=1e-9, abs=1e-9)
+    assert abs(phi[0]) > 1.0  # the start offsets make the potential non-trivial
+    # without shaping_scales there is no shaping term (v0-v3 as before)
+    plain, _ = _shaped_rollout(lambda o: np.zeros(6), 3)
+    assert "shaping" not in plain[1][1]["reward_terms"] and "shaping" not in plain[1][1]["reward_weights"]
+
+
+def test_shaping_potential_is_zero_at_termination_and_the_charge_is_capped():
+    """A terminating step: ``Phi(s') = 0`` (so the shaping term is ``-Phi(s)``) and, with
+    ``termination_charge_steps = N``, the termination term charges ``min(steps left, N)`` steps at the runaway
+    distance's log reward."""
+    push = np.array([0, 0, 0, 1.0, 0, 0], dtype=np.float32)  # 0.1 m/s along x: runaway (5 cm) in ~0.5 s
+    kw = dict(action_mode="origin_twist", max_linear_velocity=0.1, max_angular_velocity=1.0,
+              initial_offset_m=0.0, initial_offset_deg=0.0)
+    for cap in (0, 7):
+        rows, term = _shaped_rollout(lambda o: push, 300, shaping_scales=(1.0, 1.0), termination_charge_steps=cap,
+                                     **kw)
+        assert term and rows[-1][1]["termination_reason"] == "runaway"
+        (_, before), (r, last) = rows[-2], rows[-1]
+        left = round((3.0 - last["time_s"]) / 0.01)
+        assert left > 100
+        charged = left if cap == 0 else cap
+        assert last["reward_terms"]["termination"] == pytest.approx(charged * math.log1p(0.5e6 * 0.05**2), rel=1e-9)
+        phi_before = -(before["position_error_mm"] + before["orientation_error_deg"])
+        assert last["reward_terms"]["shaping"] == pytest.approx(-phi_before, rel=1e-9)
+
+
+def test_bad_shaping_and_charge_arguments_are_refused_in_one_line():
+    for kwargs, name in (({"shaping_scales": (1.0, -1.0)}, "shaping_scales"), ({"shaping_scales": "x"}, "shaping_scales"),
+                         ({"shaping_scales": (1.0, 1.0), "shaping_gamma": 0.0}, "shaping_gamma"),
+                         ({"shaping_gamma": 1.5}, "shaping_gamma"),
+                         ({"termination_charge_steps": -1}, "termination_charge_steps"),
+                         ({"termination_charge_steps": 2.5}, "termination_charge_steps")):
+        with pytest.raises(ValueError, match=name) as exc:
+            gym.make(V2, **kwargs)
+        assert "\n" not in str(exc.value)
+
+
+def test_the_vector_entry_point_sends_shaping_and_the_charge_cap_to_the_fallback_with_the_same_rewards():
+    from surg_envs.vector.heart import BeatingHeartVectorEnv
+
+    kw = dict(shaping_scales=(1.0, 1.0), termination_charge_steps=50, horizon_s=0.3)
+    venv = gym.make_vec(V2, num_envs=2, vectorization_mode="vector_entry_point", **kw)
+    assert not isinstance(venv, BeatingHeartVectorEnv)
+    with pytest.raises(ValueError, match="fallback"):
+        BeatingHeartVectorEnv(2, **{k: v for k, v in kw.items() if k != "horizon_s"})
+    with pytest.raises(ValueError, match="fallback"):
+        BeatingHeartVectorEnv(2, termination_charge_steps=50)
+    env = gym.make(V2, **kw)
+    venv.reset(seed=[5, 6])
+    env.reset(seed=5)
+    a = np.full((2, 6), 0.05, dtype=np.float32)
+    for _ in range(10):
+        _, r, *_ = venv.step(a)
+        _, r1, *_ = env.step(a[0])
+        assert r[0] == pytest.approx(r1, rel=1e-9)
+    venv.close()
+    env.close()

@@ -19,7 +19,7 @@ from surg_envs.physiology.heart_signals import (ECG_DETECTORS, LEAD_IN_S, MOTION
 from surg_envs.physiology.recordings import FRAMES, REPLAYS
 from surg_envs.physiology.smooth_replay import END_MODES
 from surg_envs.tasks.reward_terms import RewardTerms
-from surg_envs.validation import check_bool, check_choice, check_number
+from surg_envs.validation import check_bool, check_choice, check_int, check_number, check_vector
 
 DEG = math.pi / 180.0
 ACTION_MODES = ("acceleration", "twist", "origin_twist")
@@ -235,6 +235,9 @@ class BeatingHeartEnv(MujocoTaskEnv):
         reward_weights: dict[str, float] | None = None,
         reward_form: str = "eq12",
         offset_curriculum_episodes: int = 0,
+        termination_charge_steps: int = 0,
+        shaping_scales=None,
+        shaping_gamma: float = 0.9,
         obs_mode: str = "full",
         privileged: bool = False,
         width: int = 640,
@@ -277,7 +280,14 @@ class BeatingHeartEnv(MujocoTaskEnv):
         self.runaway_distance = check_number("runaway_distance", runaway_distance, 0, 1.0, lo_open=True)
         self.initial_offset_m = check_number("initial_offset_m", initial_offset_m, 0.0, 0.02)
         self.initial_offset = check_number("initial_offset_deg", initial_offset_deg, 0.0, 45.0) * DEG
-        self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
+        self.termination_charge_steps = check_int("termination_charge_steps (0: every step left)",
+                                                  termination_charge_steps, 0, 1e7)
+        self.shaping_scales = None if shaping_scales is None else tuple(
+            check_vector("shaping_scales (mm, deg)", shaping_scales, 2, 1e-6, 1e6).tolist())
+        self.shaping_gamma = check_number("shaping_gamma", shaping_gamma, 0.0, 1.0, lo_open=True)
+        defaults = DEFAULT_REWARD_WEIGHTS if self.shaping_scales is None else {**DEFAULT_REWARD_WEIGHTS, "shaping": 1.0}
+        self.rewards = RewardTerms(defaults, reward_weights)
+        self._potential = 0.0
         self.reward_form = check_choice("reward_form", reward_form, REWARD_FORMS)
         self.offset_curriculum_episodes = int(check_number("offset_curriculum_episodes", offset_curriculum_episodes,
                                                            0, 1e7))
@@ -404,8 +414,28 @@ class BeatingHeartEnv(MujocoTaskEnv):
         # that crashing is never cheaper than tracking badly (a plain -J would reward early termination)
         t = float(self.data.time)
         remaining = float(hm.remaining_steps(self.horizon_s, t, self.control_dt)) if terminated else 0.0
-        terms = hm.reward_terms(self.reward_form, info["J_tran"], info["J_rot"], remaining, self.j_runaway)
-        return {k: float(v) for k, v in terms.items()}
+        if self.termination_charge_steps:
+            remaining = min(remaining, float(self.termination_charge_steps))
+        terms = {k: float(v) for k, v in hm.reward_terms(self.reward_form, info["J_tran"], info["J_rot"], remaining,
+                                                         self.j_runaway).items()}
+        if self.shaping_scales is not None:
+            # potential-based shaping (Ng, Harada & Russell 1999): gamma Phi(s') - Phi(s), Phi = 0 at a terminal state
+            phi = 0.0 if terminated else self.potential(info)
+            terms["shaping"] = self.shaping_gamma * phi - self._potential
+            self._potential = phi
+        return terms
+
+    def potential(self, info: dict) -> float:
+        """The shaping potential ``Phi = -(position error / s_mm + orientation error / s_deg)`` (``shaping_scales``)
+        of a step's ``info`` (true errors, mm and deg)."""
+        s_mm, s_deg = self.shaping_scales
+        return -(info["position_error_mm"] / s_mm + info["orientation_error_deg"] / s_deg)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = super().reset(seed=seed, options=options)
+        if self.shaping_scales is not None:
+            self._potential = self.potential(info)
+        return obs, info
 
     @property
     def j_runaway(self) -> float:

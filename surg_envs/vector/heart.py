@@ -92,10 +92,11 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         if not is_synthetic(t.signals):
             raise ValueError("the native BeatingHeart vector env takes synthetic inputs only; with heart_recording "
                              "or ecg use make_beating_heart_vector_env (the SyncVectorEnv fallback)")
-        if t.obs_mode != "full" or t.action_mode == "origin_twist":
-            raise ValueError("the native BeatingHeart vector env takes obs_mode='full' and action_mode 'acceleration' "
-                             "or 'twist'; for the others use make_beating_heart_vector_env (the SyncVectorEnv "
-                             "fallback)")
+        if (t.obs_mode != "full" or t.action_mode == "origin_twist" or t.shaping_scales is not None
+                or t.termination_charge_steps):
+            raise ValueError("the native BeatingHeart vector env takes obs_mode='full', action_mode 'acceleration' "
+                             "or 'twist', no shaping_scales and termination_charge_steps=0; for the others use "
+                             "make_beating_heart_vector_env (the SyncVectorEnv fallback)")
         self._init_base(n, mode, t.layout.size)
         self.single_observation_space = t.observation_space
         self.single_action_space = t.action_space
@@ -406,9 +407,10 @@ def make_beating_heart_vector_env(num_envs: int = 1, **kwargs):
     """BeatingHeart's vector entry point: the native :class:`BeatingHeartVectorEnv` for synthetic inputs, the
     documented ``SyncVectorEnv`` fallback (``BeatingHeartSyncVectorEnv``) with a recording or a supplied ECG, and for
     the learning-experiment interfaces the native env does not batch yet (``obs_mode="relative"``,
-    ``action_mode="origin_twist"``)."""
+    ``action_mode="origin_twist"``, ``shaping_scales``, ``termination_charge_steps``)."""
     if (kwargs.get("heart_recording") is not None or kwargs.get("ecg") is not None
-            or kwargs.get("obs_mode", "full") != "full" or kwargs.get("action_mode") == "origin_twist"):
+            or kwargs.get("obs_mode", "full") != "full" or kwargs.get("action_mode") == "origin_twist"
+            or kwargs.get("shaping_scales") is not None or kwargs.get("termination_charge_steps")):
         from surg_envs.vector.fallback import BeatingHeartSyncVectorEnv
 
         return BeatingHeartSyncVectorEnv(num_envs, **kwargs)
