@@ -70,15 +70,29 @@ SurgEnvs/VesselClamping-v0: &vessel_clamping
   clip_range: 0.2
   policy_kwargs: "dict(log_std_init=-1.5, net_arch=[128, 128])"
 
-# v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task".
-# Best measured at 200k steps (16 mm / 2.2 deg, not yet heart_feedback's 0.9 mm / 0.6 deg) adds, with
-# --env-kwargs: {"action_mode": "twist", "max_linear_velocity": 0.1, "max_angular_velocity": 1.0,
-#                "offset_curriculum_episodes": 15}
-# Round two (gamma 0.95, linear policy head, action_mode origin_twist, obs_mode relative, gSDE, larger
-# log_std_init: docs/results/rl/heart_v2_round2.yml) did not learn better at 30-55k steps; a row may carry
-# env_kwargs:/eval_env_kwargs: once a configuration that learns is found.
-SurgEnvs/BeatingHeart-v2: *beating_heart
-SurgEnvs/BeatingHeart-v3: *beating_heart  # v2 with the harmonic phases from motion (same learning problem without a recording)
+# v2 (learnable reward, -log(1 + J) per term) with the learnable interface as env kwargs (README "Learning the
+# heart task", round three): the tool origin's velocity as the action (0.1 m/s, 1 rad/s), only the relative errors,
+# tool twist and phases observed, potential-based shaping gamma Phi(s') - Phi(s) with Phi = -(e / 1 mm + e / 1 deg)
+# and the agent's gamma, an early end charged at most 100 steps (1 s) at the runaway distance; a low discount
+# (an action acts within ~0.1 s) and 16 envs x 128 steps per update. The agent is evaluated with the same
+# interface (the shaping changes the return, not the RMS errors) on default physiology.
+SurgEnvs/BeatingHeart-v2: &beating_heart_learnable
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  normalize: {norm_obs: true, norm_reward: true, gamma: 0.9}
+  n_envs: 16
+  n_steps: 128
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.9
+  gae_lambda: 0.9
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch={'pi': [64, 64], 'vf': [128, 128]})"
+  env_kwargs: {action_mode: origin_twist, obs_mode: relative, max_linear_velocity: 0.1, max_angular_velocity: 1.0,
+               shaping_scales: [1.0, 1.0], shaping_gamma: 0.9, termination_charge_steps: 100}
+SurgEnvs/BeatingHeart-v3: *beating_heart_learnable  # v2 with the harmonic phases from motion (same learning problem without a recording)
 
 # v1 changes the liquid's flow constants, not the task or its spaces: the same hyperparameters
 SurgEnvs/CleaningSuction-v1: *cleaning_suction
