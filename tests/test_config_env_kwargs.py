@@ -49,3 +49,21 @@ def test_config_env_kwargs_must_be_mappings(tmp_path):
     for key in ("env_kwargs", "eval_env_kwargs"):
         with pytest.raises(ConfigError, match=key):
             load_hyperparameters("ppo", ENV_ID, _config(tmp_path, **{key: ["action_mode", "twist"]}))
+
+
+def test_shipped_heart_rows_shape_with_the_agents_discount_and_build_the_env():
+    """The PPO rows of BeatingHeart-v2/v3 carry the learnable interface (README "Learning the heart task"):
+    potential-based shaping leaves the optimal policy unchanged only with the agent's own discount."""
+    import gymnasium as gym
+
+    import surg_envs  # noqa: F401
+
+    for env_id in ("SurgEnvs/BeatingHeart-v2", "SurgEnvs/BeatingHeart-v3"):
+        hp, _ = load_hyperparameters("ppo", env_id)
+        kw = hp["env_kwargs"]
+        assert kw["shaping_gamma"] == hp["gamma"] == hp["normalize"]["gamma"]
+        assert kw["obs_mode"] == "relative" and kw["action_mode"] == "origin_twist"
+        assert "eval_env_kwargs" not in hp  # evaluated on the interface it trained on, default physiology
+        env = gym.make(env_id, **kw)
+        assert env.observation_space.shape == (16,)
+        env.close()

@@ -127,6 +127,15 @@ class BeatingHeartEnv(MujocoTaskEnv):
     is ``-log(1 + J_tran) - log(1 + J_rot)``, about -0.4 per step at ``heart_feedback``'s 0.9 mm / 0.6 deg, -6.5 at
     the zero action's 7 mm / 7 deg), and the termination term is ``log(1 + J_tran(runaway_distance))`` times the
     control steps left: the same ordering of errors, with a per-step scale of order one.
+    ``termination_charge_steps = N > 0`` charges at most ``N`` of the steps left (0, the default: all of them): with
+    an agent's discount ``gamma``, ``N >= 1 / (1 - gamma)`` steps already make an early end cost more than staying
+    at the runaway distance, and the charge no longer dwarfs every other return (up to 2000 steps x 7.1 otherwise).
+    ``shaping_scales = (s_mm, s_deg)`` adds a fourth term, ``shaping`` (weight +1): potential-based shaping
+    ``gamma_s Phi(s') - Phi(s)`` (Ng, Harada & Russell 1999, Theorem 1: the optimal policies of the discounted
+    return are unchanged when ``gamma_s`` = the agent's discount, ``shaping_gamma``), ``Phi = -(position error /
+    s_mm + orientation error / s_deg)`` from the true errors, ``Phi = 0`` at a terminal state; it credits each step
+    with the error it removed (about +-0.1-0.3 per step at 1 mm / 1 deg scales, of order one at the start offsets).
+    Off by default (no id uses it; ``configs/agents/ppo.yml`` passes it for learning agents).
     ``info`` reports ``position_error_mm``, ``orientation_error_deg``, ``J``, ``reward_terms``, ``reward_weights``,
     ``phase_source``, ``reference_changed`` and the true phases.
 
@@ -157,7 +166,9 @@ class BeatingHeartEnv(MujocoTaskEnv):
     (``constant`` or ``fig4``: E turned 90 deg about the viewing axis at 7 s, Delta reduced to
     ``delta_after_fig4`` at 14 s), ``runaway_distance`` (0.05 m), ``initial_offset_m`` (0.004),
     ``initial_offset_deg`` (8), ``offset_curriculum_episodes`` (0: none), ``obs_mode`` (``"full"``), ``reward_weights``, ``reward_form``
-    (``"eq12"``; ``"log"`` in v2), ``privileged``, render options.
+    (``"eq12"``; ``"log"`` in v2), ``termination_charge_steps`` (0: every step left), ``shaping_scales`` (None:
+    no shaping; ``(mm, deg)``, each in [1e-6, 1e6]), ``shaping_gamma`` (0.9, in (0, 1]), ``privileged``, render
+    options.
 
     Inputs from the real world (the class defaults are v0's; ``SurgEnvs/BeatingHeart-v1`` sets the second value):
     ``replay`` (``"linear"`` / ``"spline"``: C2 cubic-spline replay of a recording with analytic twist and
