@@ -63,7 +63,15 @@ def test_shipped_heart_rows_shape_with_the_agents_discount_and_build_the_env():
         kw = hp["env_kwargs"]
         assert kw["shaping_gamma"] == hp["gamma"] == hp["normalize"]["gamma"]
         assert kw["obs_mode"] == "relative" and kw["action_mode"] == "origin_twist"
-        assert "eval_env_kwargs" not in hp  # evaluated on the interface it trained on, default physiology
+        # evaluated on the interface it trained on, default physiology, scored by v2's own reward (as the reference
+        # controllers are): evaluation may switch off only the training-reward kwargs
+        assert set(hp["eval_env_kwargs"]) == {"shaping_scales", "termination_charge_steps"}
         env = gym.make(env_id, **kw)
         assert env.observation_space.shape == (16,)
+        env.close()
+        env = gym.make(env_id, **{**kw, **hp["eval_env_kwargs"]})
+        assert env.observation_space.shape == (16,)
+        env.reset(seed=0)
+        info = env.step(env.action_space.sample() * 0)[-1]
+        assert "shaping" not in info["reward_terms"]
         env.close()

@@ -92,6 +92,9 @@ SurgEnvs/BeatingHeart-v2: &beating_heart_learnable
   policy_kwargs: "dict(log_std_init=-1.0, net_arch={'pi': [64, 64], 'vf': [128, 128]})"
   env_kwargs: {action_mode: origin_twist, obs_mode: relative, max_linear_velocity: 0.1, max_angular_velocity: 1.0,
                shaping_scales: [1.0, 1.0], shaping_gamma: 0.9, termination_charge_steps: 100}
+  # evaluation scores the agent with v2's own reward, as every reference controller is scored (the shaping and the
+  # charge cap change only the training reward: the actions are the same), so returns compare across policies
+  eval_env_kwargs: {shaping_scales: null, termination_charge_steps: 0}
 SurgEnvs/BeatingHeart-v3: *beating_heart_learnable  # v2 with the harmonic phases from motion (same learning problem without a recording)
 
 # v1 changes the liquid's flow constants, not the task or its spaces: the same hyperparameters
