@@ -287,11 +287,31 @@ def test_region_queries_and_maps():
     ({"removal_rate": math.nan}, "removal_rate"), ({"suction_rate": -1e-6}, "suction_rate"),
     ({"suction_radius": 0.0}, "suction_radius"), ({"clean_threshold": 1.0}, "clean_threshold"),
     ({"boundary": "open"}, "boundary"), ({"reference_flux": 0.0}, "reference_flux"),
-    ({"shape": (2, 48)}, "shape"), ({"carry_contaminant": 1}, "carry_contaminant"),
+    ({"shape": (2, 48)}, "shape"), ({"carry_contaminant": 1}, "carry_contaminant"), ({"kernel": "gpu"}, "kernel"),
 ])
 def test_bad_constructor_arguments_are_named(kwargs, name):
     with pytest.raises(ValueError, match=name):
         LiquidLayer.flat(**kwargs)
+
+
+def test_the_compiled_flow_kernel_runs_by_default_where_numba_is_installed():
+    """The speed target (liquid <= half the CleaningSuction step) rests on the compiled sub-step: ``auto`` must pick
+    it, and it must really be called (not the NumPy fallback)."""
+    pytest.importorskip("numba")
+    from surg_envs.physiology import liquid_kernel
+
+    layer = LiquidLayer.flat()
+    assert layer.kernel == "numba" and liquid_kernel.available()
+    assert LiquidLayer.flat(kernel="numpy").kernel == "numpy"
+    calls = []
+    original = liquid_kernel.flow_substep
+    try:
+        liquid_kernel.flow_substep = lambda *a: calls.append(a) or original(*a)
+        layer.deposit(np.full(layer.shape, 1e-3))
+        layer.step(DT)
+    finally:
+        liquid_kernel.flow_substep = original
+    assert len(calls) == layer.substeps_for(DT)
 
 
 def test_bad_heights_and_step_inputs_are_named():
@@ -340,6 +360,27 @@ if given is not None:
         assert 0.0 <= layer.coverage(region) <= 1.0
         assert 0.0 <= layer.residual_liquid_fraction() <= 1.0 + 1e-12
         assert np.isfinite(layer.colour_map()).all()
+
+    @settings(max_examples=30, deadline=None)
+    @given(actions=_actions, slope=st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)),
+           boundary=st.sampled_from(["outflow", "closed"]), retention=st.sampled_from([0.0, 5e-5, 2e-4]),
+           carry=st.booleans(), seed=st.integers(0, 2**16))
+    def test_compiled_flow_kernel_gives_numpys_numbers_bit_for_bit(actions, slope, boundary, retention, carry, seed):
+        pytest.importorskip("numba")
+        layers = [LiquidLayer.flat((20, 26), 5e-3, slope=slope, boundary=boundary, retention_depth=retention,
+                                   carry_contaminant=carry, kernel=kernel) for kernel in ("numba", "numpy")]
+        region = np.zeros(layers[0].shape, bool)
+        region[4:16, 5:20] = True
+        for layer in layers:
+            layer.reset(np.random.default_rng(seed), region)
+            layer.deposit(np.random.default_rng(seed).uniform(0.0, 2e-3, layer.shape))
+        for dt, jet, suction in actions:
+            for layer in layers:
+                layer.step(dt, jet=jet, suction=suction)
+            fast, ref = layers
+            assert np.array_equal(fast._state, ref._state)
+            assert np.array_equal(fast.contamination, ref.contamination)
+            assert fast.accounting() == ref.accounting()
 else:  # pragma: no cover
     def test_random_action_sequences_never_go_negative_or_nan_and_conserve():
         pytest.skip("hypothesis is not installed (pip install hypothesis)")

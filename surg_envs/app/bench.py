@@ -316,7 +316,8 @@ SUCTION_IDS = ("SurgEnvs/CleaningSuction-v0", "SurgEnvs/CleaningSuction-v1")
 def liquid_share(n: int, seed: int = 0, env_id: str = SUCTION_ID) -> dict:
     """CleaningSuction: wall time of the liquid model (``LiquidLayer.step`` and the coverage update, i.e. the
     env's ``_step_liquid``) against the whole ``env.step``, at the default grid, with the pump alternating between
-    irrigation and suction every 2 s and small random arm motions. Target (issue 13): share <= 0.5."""
+    irrigation and suction every 2 s and small random arm motions, after 50 untimed warm-up steps (the compiled
+    flow kernel's one-off compilation is not a per-step cost). Target (issue 13): share <= 0.5."""
     env = gym.make(env_id)
     u = env.unwrapped
     spent = [0.0]
@@ -332,6 +333,10 @@ def liquid_share(n: int, seed: int = 0, env_id: str = SUCTION_ID) -> dict:
     actions = rng.uniform(-0.05, 0.05, size=(n, 7)).astype(np.float32)
     actions[:, 6] = np.where((np.arange(n) // 100) % 2 == 0, 1.0, -1.0)
     env.reset(seed=seed)
+    for a in actions[:50]:  # warm-up, untimed: the liquid kernel compiles on its first sub-step
+        env.step(a)
+    env.reset(seed=seed)
+    spent[0] = 0.0
     t0 = time.perf_counter()
     for a in actions:
         _, _, term, trunc, _ = env.step(a)

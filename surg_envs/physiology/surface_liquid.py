@@ -71,6 +71,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from surg_envs.physiology import liquid_kernel
 from surg_envs.validation import check_choice, check_number, check_positive
 
 __all__ = ["LiquidLayer", "Pool", "DEFAULT_SHAPE", "GRAVITY", "SALINE_KINEMATIC_VISCOSITY", "lubrication_diffusivity",
@@ -237,14 +238,16 @@ class LiquidLayer:
     ``clean_threshold`` in ``(0, 1)`` (0.05): a cell is clean when ``c < clean_threshold``. ``boundary``:
     ``"outflow"`` or ``"closed"``. ``carry_contaminant`` (True): transport the suspended load with the liquid
     (False: it stays where it was washed off, which saves about a third of a flow sub-step; suction still removes
-    it with the liquid).
+    it with the liquid). ``kernel``: ``"auto"`` (default: the compiled Numba sub-step of
+    :mod:`surg_envs.physiology.liquid_kernel` when Numba is installed, else NumPy), ``"numba"`` or ``"numpy"``;
+    the two give identical numbers, the compiled one is ~8x faster at the default grid.
     """
 
     def __init__(self, heights, cell_size: float, origin=(0.0, 0.0), *, flow_diffusivity: float = 1e-4,
                  retention_depth: float = 2e-4, mobility_depth: float = 1e-3, jet_sigma: float = 4e-3,
                  removal_rate: float = 1.0, reference_flux: float = 5e-3, suction_radius: float = 5e-3,
                  suction_rate: float = 5e-6, clean_threshold: float = 0.05, boundary: str = "outflow",
-                 carry_contaminant: bool = True):
+                 carry_contaminant: bool = True, kernel: str = "auto"):
         z = _check_grid("heights", heights)
         if not (4 <= z.shape[0] <= 1024 and 4 <= z.shape[1] <= 1024):
             raise ValueError(f"heights must have shape (ny, nx) with 4 <= ny, nx <= 1024, got {z.shape}")
@@ -269,6 +272,11 @@ class LiquidLayer:
         if not isinstance(carry_contaminant, (bool, np.bool_)):
             raise ValueError(f"carry_contaminant must be True or False, got {carry_contaminant!r}")
         self.carry_contaminant = bool(carry_contaminant)
+        kernel = check_choice("kernel", kernel, ("auto", "numba", "numpy"))
+        if kernel == "numba" and not liquid_kernel.available():
+            raise ValueError("kernel='numba' needs numba (pip install numba); use kernel='auto' or 'numpy'")
+        #: which flow sub-step runs: "numba" (compiled, liquid_kernel) or "numpy"; both give the same numbers
+        self.kernel = "numpy" if kernel == "numpy" or not liquid_kernel.available() else "numba"
         # liquid thinner than this never flows; >= 1e-30 m so the limiter's relative margin is not lost to subnormals
         self._immobile_depth = max(self.retention_depth, 1e-30)
         self.max_stable_dt = (0.25 * self.cell_area / self.flow_diffusivity if self.flow_diffusivity > 0
@@ -522,6 +530,17 @@ class LiquidLayer:
         self._s[rows, cols] += washed
 
     def _flow_substep(self, beta: float) -> None:
+        """One flow sub-step: the compiled kernel or :meth:`_flow_substep_numpy` (same arithmetic), then the ghost
+        ring's outflow."""
+        if self.kernel == "numba":
+            liquid_kernel.flow_substep(self._zp, self._state, self._row, beta, self._immobile_depth,
+                                       self.mobility_depth, _LIMIT_MARGIN, self.carry_contaminant)
+            if self.boundary == "outflow":
+                self._harvest_ghosts()
+        else:
+            self._flow_substep_numpy(beta)
+
+    def _flow_substep_numpy(self, beta: float) -> None:
         """One explicit, limited, conservative transfer of liquid (and suspended load) down ``grad(z + h)``.
 
         Face flux (depth units) ``F = w_up (H_up - H_down)``, ``w = beta m(h) lim``; on the flat padded arrays the

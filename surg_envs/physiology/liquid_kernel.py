@@ -1,0 +1,130 @@
+"""Compiled flow sub-step of :class:`surg_envs.physiology.surface_liquid.LiquidLayer` (Numba).
+
+:func:`flow_substep` is the same arithmetic as ``LiquidLayer._flow_substep_numpy`` (the explicit, limited,
+conservative face-flux scheme of step 3 of the ``surface_liquid`` module doc), written as loops over the flat
+padded arrays so that one sub-step is one pass over memory instead of ~40 NumPy calls. Every floating-point
+operation is the one NumPy does, in the same order (no fast-math, no fused multiply-add), so the two give the same
+numbers bit for bit; ``tests/test_surface_liquid.py`` checks that on random states, and the CleaningSuction golden
+rollouts check it end to end.
+
+At the default 48 x 48 grid a sub-step costs ~10 us here against ~90 us in NumPy. It is compiled on first use
+(about a second, once per process, nothing written to disk); where Numba is missing or fails to compile, the layer
+keeps the NumPy path (:func:`available` says which one runs).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["available", "flow_substep"]
+
+_kernel = None
+_failed = False
+
+
+def available() -> bool:
+    """True when the compiled kernel can be used (Numba importable and the kernel compiled)."""
+    return _get() is not None
+
+
+def _get():
+    global _kernel, _failed
+    if _kernel is None and not _failed:
+        try:
+            _kernel = _compile()
+        except Exception:  # noqa: BLE001 - no Numba, or no compiler for this platform: the NumPy path runs
+            _failed = True
+    return _kernel
+
+
+def flow_substep(zp: np.ndarray, state: np.ndarray, row: int, beta: float, immobile_depth: float,
+                 mobility_depth: float, margin: float, carry: bool) -> None:
+    """One flow sub-step in place on ``state`` (``(2, n)``: liquid depth, suspended load, flat padded grid of row
+    stride ``row``), terrain ``zp`` (flat padded). Ghost-ring harvesting is left to the caller."""
+    _get()(zp, state, row, beta, immobile_depth, beta / mobility_depth, margin, carry)
+
+
+def _compile():
+    from numba import njit
+
+    @njit(cache=False, fastmath=False, nogil=True)
+    def kernel(zp, state, row, beta, immobile, beta_per_mob, margin, carry):  # pragma: no cover - compiled
+        h = state[0]
+        s = state[1]
+        n = h.size
+        last_x = n - 1  # x faces (k, k + 1) for k < last_x; y faces (k, k + row) for k < last_y
+        last_y = n - row
+        H = np.empty(n)
+        w = np.empty(n)
+        for k in range(n):  # free surface and unlimited weight beta * mobility
+            H[k] = zp[k] + h[k]
+            m = h[k] - immobile
+            if m < 0.0:
+                m = 0.0
+            x = m * beta_per_mob
+            w[k] = x if x < beta else beta
+        for k in range(n):  # flux limiter: sum of the downhill drops, in NumPy's order (right, left, down, up)
+            d = 0.0
+            if k < last_x:
+                v = H[k] - H[k + 1]
+                if v > 0.0:
+                    d = d + v
+            if k >= 1:
+                v = H[k - 1] - H[k]
+                if v < 0.0:
+                    d = d - v
+            if k < last_y:
+                v = H[k] - H[k + row]
+                if v > 0.0:
+                    d = d + v
+            if k >= row:
+                v = H[k - row] - H[k]
+                if v < 0.0:
+                    d = d - v
+            d = d * w[k]
+            d = d + 1e-300
+            m = h[k] - immobile
+            if m < 0.0:
+                m = 0.0
+            r = (m * margin) / d
+            if r > 1.0:
+                r = 1.0
+            w[k] = w[k] * r
+        c = np.empty(n if carry else 0)
+        if carry:  # suspended load moves at the upwind cell's concentration
+            for k in range(n):
+                c[k] = (s[k] / (h[k] + 1e-300)) * w[k]
+        # face flux F = w_up (H_k - H_neighbour), w_up the weight of the higher cell (F = 0 on a level face);
+        # each cell: -right, +left, -down, +up (NumPy's order)
+        for k in range(n):
+            a = h[k]
+            b = s[k]
+            if k < last_x:
+                v = H[k] - H[k + 1]
+                j = k if v > 0.0 else k + 1
+                a = a - w[j] * v
+                if carry:
+                    b = b - c[j] * v
+            if k >= 1:
+                v = H[k - 1] - H[k]
+                j = k - 1 if v > 0.0 else k
+                a = a + w[j] * v
+                if carry:
+                    b = b + c[j] * v
+            if k < last_y:
+                v = H[k] - H[k + row]
+                j = k if v > 0.0 else k + row
+                a = a - w[j] * v
+                if carry:
+                    b = b - c[j] * v
+            if k >= row:
+                v = H[k - row] - H[k]
+                j = k - row if v > 0.0 else k
+                a = a + w[j] * v
+                if carry:
+                    b = b + c[j] * v
+            h[k] = a
+            if carry:
+                s[k] = b if b > 0.0 else 0.0
+
+    return kernel
