@@ -3,7 +3,7 @@
 #   surg-envs train --env SurgEnvs/VesselClamping-v0 --algo sac --config configs/agents/pixels/sac.yml \
 #     --env-kwargs '{"obs_mode": "pixels", "image_size": [84, 84]}'
 # normalize is off: VecNormalize would rescale the uint8 image the CNN expects.
-SurgEnvs/VesselClamping-v0:
+SurgEnvs/VesselClamping-v0: &vessel_clamping_pixels
   n_timesteps: !!float 3e5
   policy: 'MultiInputPolicy'
   normalize: false
@@ -15,3 +15,6 @@ SurgEnvs/VesselClamping-v0:
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[128, 128])"
+
+# v1 (the vessel on the organ, a clamp must hold it): the same hyperparameters and the same --env-kwargs
+SurgEnvs/VesselClamping-v1: *vessel_clamping_pixels
