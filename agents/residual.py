@@ -18,27 +18,37 @@ effect the agent then sees). The base sees only the env's observation and ``poli
 suite, and is reset with the episode's seed, so a trained residual agent evaluated with ``--policy sb3:DIR``
 (:class:`ResidualController`, used by :class:`agents.sb3_policy.SB3Policy`) acts exactly as during training.
 
+Memory (``--residual-memory BLOCK[,BLOCK] [--residual-memory-steps K]``, off by default): the agent's input is
+``[o_t, a_base(o_t), m]`` where ``m`` is the mean of the named observation blocks (``policy_params()["obs_layout"]``
+names, e.g. ``ft_force,ft_torque`` on the trocar) over the episode's first ``K`` observations (the running mean
+until ``K`` are seen), then held. A memoryless policy cannot see what the start of the episode showed: on the
+trocar the F/T reading at rest is the sensor's bias (plus noise), which the force loop hides afterwards.
+
 What a run records (``run.json`` and ``config.yml``, key ``residual``): the base policy's name, its parameters
-(defaults filled in), the scale and the env kwargs the base needs (merged into the run's env kwargs).
+(defaults filled in), the scale, the env kwargs the base needs (merged into the run's env kwargs) and, with
+memory, ``memory`` (``{"blocks": [...], "steps": K}``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
 
 DEFAULT_SCALE = 0.1
+DEFAULT_MEMORY_STEPS = 10
 
 
 class ResidualError(ValueError):
     pass
 
 
-def residual_spec(env_id: str, policy: str, params: Mapping | None = None, scale: float = DEFAULT_SCALE) -> dict:
-    """The ``residual`` record of a run: checks the base policy's name, its env support and the scale (one-line
-    :class:`ResidualError` otherwise) and fills in the base's default parameters and needed env kwargs."""
+def residual_spec(env_id: str, policy: str, params: Mapping | None = None, scale: float = DEFAULT_SCALE,
+                  memory: Sequence[str] | None = None, memory_steps: int = DEFAULT_MEMORY_STEPS) -> dict:
+    """The ``residual`` record of a run: checks the base policy's name, its env support, the scale and the memory
+    blocks (one-line :class:`ResidualError` otherwise) and fills in the base's default parameters and needed env
+    kwargs."""
     from baselines import registry
 
     try:
@@ -56,8 +66,24 @@ def residual_spec(env_id: str, policy: str, params: Mapping | None = None, scale
     scale = float(scale)
     if not (0.0 < scale <= 2.0):
         raise ResidualError(f"--residual-scale must be in (0, 2] (fraction of the action range), got {scale}")
-    return {"policy": policy, "params": {**dict(cls.defaults), **params}, "scale": scale,
+    spec = {"policy": policy, "params": {**dict(cls.defaults), **params}, "scale": scale,
             "env_kwargs": registry.env_kwargs_for(policy, env_id)}
+    if memory:
+        spec["memory"] = _memory_spec(env_id, spec["env_kwargs"], memory, memory_steps)
+    return spec
+
+
+def _memory_spec(env_id: str, env_kwargs: Mapping, blocks: Sequence[str], steps) -> dict:
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or not 1 <= steps <= 100_000:
+        raise ResidualError(f"--residual-memory-steps must be an integer in [1, 100000], got {steps!r}")
+    env = gym.make(env_id, **dict(env_kwargs))
+    layout = env.unwrapped.policy_params()["obs_layout"]
+    env.close()
+    unknown = [b for b in blocks if b not in layout]
+    if unknown or not blocks:
+        raise ResidualError(f"--residual-memory: {env_id} has no observation block(s) {unknown or list(blocks)}; "
+                            f"valid: {', '.join(layout)}")
+    return {"blocks": list(dict.fromkeys(blocks)), "steps": int(steps)}
 
 
 class ResidualController:
@@ -65,7 +91,8 @@ class ResidualController:
     (:class:`agents.sb3_policy.SB3Policy`).
 
     ``base_action(obs)`` runs the base once (call it once per env step, in order: the base may be stateful);
-    ``agent_observation(obs, a_base)`` is what the agent sees; ``combine(a_base, a_res)`` is the action sent."""
+    ``agent_observation(obs, a_base)`` is what the agent sees (call it once per step too: with memory it averages
+    the episode's first observations); ``combine(a_base, a_res)`` is the action sent."""
 
     def __init__(self, spec: Mapping, env_id: str, observation_space, action_space, env_params: Mapping | None):
         from baselines import registry
@@ -79,17 +106,42 @@ class ResidualController:
                                              **dict(spec.get("params") or {}))
         except ValueError as e:
             raise ResidualError(f"residual base {spec['policy']!r}: {e}") from None
+        memory = spec.get("memory") or {}
+        layout = dict((env_params or {}).get("obs_layout") or {})
+        missing = [b for b in memory.get("blocks", ()) if b not in layout]
+        if missing:
+            raise ResidualError(f"residual memory: the env has no observation block(s) {missing}; valid: "
+                                f"{', '.join(layout)}")
+        self.memory_index = np.concatenate([np.arange(*layout[b]) for b in memory["blocks"]]) if memory else None
+        self.memory_steps = int(memory.get("steps", 1))
+        self._sum, self._seen = None, 0
 
     def reset(self, seed: int | None) -> None:
         self.base.reset(seed=seed)
+        self._sum, self._seen = None, 0
 
     def base_action(self, obs) -> np.ndarray:
         a = np.asarray(self.base.act(obs), dtype=np.float64)
         return np.clip(a, self.low, self.high)
 
-    @staticmethod
-    def agent_observation(obs, a_base) -> np.ndarray:
-        return np.concatenate([np.asarray(obs, dtype=np.float32), np.asarray(a_base, dtype=np.float32)])
+    def agent_observation(self, obs, a_base) -> np.ndarray:
+        parts = [np.asarray(obs, dtype=np.float32), np.asarray(a_base, dtype=np.float32)]
+        if self.memory_index is not None:
+            if self._seen < self.memory_steps:
+                block = np.asarray(obs, dtype=np.float64)[self.memory_index]
+                self._sum = block if self._sum is None else self._sum + block
+                self._seen += 1
+            parts.append((self._sum / self._seen).astype(np.float32))
+        return np.concatenate(parts)
+
+    def observation_space(self, observation_space, action_space) -> gym.spaces.Box:
+        """What the agent sees: :func:`agent_observation_space` plus the memory blocks' bounds."""
+        space = agent_observation_space(observation_space, action_space)
+        if self.memory_index is None:
+            return space
+        low = np.concatenate([space.low, observation_space.low[self.memory_index]]).astype(np.float32)
+        high = np.concatenate([space.high, observation_space.high[self.memory_index]]).astype(np.float32)
+        return gym.spaces.Box(low, high, dtype=np.float32)
 
     def combine(self, a_base, a_res) -> np.ndarray:
         a_res = np.clip(np.asarray(a_res, dtype=np.float64), -1.0, 1.0)
@@ -104,7 +156,7 @@ def agent_observation_space(observation_space, action_space) -> gym.spaces.Box:
 
 
 class ResidualWrapper(gym.Wrapper):
-    """The env as the residual agent sees it: observation ``[o, a_base(o)]``, action ``a_res`` in ``[-1, 1]``
+    """The env as the residual agent sees it: observation ``[o, a_base(o)]`` (plus the memory, if any), action ``a_res`` in ``[-1, 1]``
     (the env's action shape), the env's reward. ``info["base_action"]`` and ``info["residual_action"]`` hold the
     two parts of the action sent. Episode seeds: the base is reset with the ``reset`` seed; unseeded resets draw
     the base's seed from a generator seeded by the first seeded reset (the env's own ``np_random`` is left alone)."""
@@ -113,7 +165,7 @@ class ResidualWrapper(gym.Wrapper):
         super().__init__(env)
         self.controller = ResidualController(spec, env.spec.id, env.observation_space, env.action_space,
                                              env.unwrapped.policy_params())
-        self.observation_space = agent_observation_space(env.observation_space, env.action_space)
+        self.observation_space = self.controller.observation_space(env.observation_space, env.action_space)
         self.action_space = gym.spaces.Box(-1.0, 1.0, env.action_space.shape, dtype=np.float32)
         self._seeds = np.random.default_rng()
         self._a_base = None

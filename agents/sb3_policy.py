@@ -53,12 +53,12 @@ class SB3Policy(Policy):
         self.model = algo_class(run.get("sb3_class", run["algo"])).load(str(model_path), device=device)
         self.residual = None
         if run.get("residual"):
-            from agents.residual import ResidualController, agent_observation_space
+            from agents.residual import ResidualController
 
             self.residual = ResidualController(run["residual"], env_id, observation_space, action_space,
                                                env_params)
             self.params["residual"] = run["residual"]
-            observation_space = agent_observation_space(observation_space, action_space)
+            observation_space = self.residual.observation_space(observation_space, action_space)
         if self.model.observation_space.shape != observation_space.shape:
             raise RunError(f"{run_dir}: the model expects observations of shape {self.model.observation_space.shape}, "
                            f"the env gives {observation_space.shape} (different env kwargs?)")

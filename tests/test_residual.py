@@ -86,9 +86,63 @@ def test_train_records_the_base_and_sb3_evaluation_acts_as_in_training(tmp_path,
     (["--residual-on", "hybrid_ls", "--residual-scale", "0"], "--residual-scale must be in (0, 2]"),
     (["--residual-on", "hybrid_ls", "--residual-policy-kwargs", '{"gain": 1}'], "has no parameter(s) ['gain']"),
     (["--residual-policy-kwargs", '{"k": 1}'], "needs --residual-on"),
+    (["--residual-memory", "ft_force"], "--residual-memory needs --residual-on"),
+    (["--residual-on", "hybrid_ls", "--residual-memory", "ft_force,bias"], "has no observation block(s) ['bias']"),
+    (["--residual-on", "hybrid_ls", "--residual-memory", "ft_force", "--residual-memory-steps", "0"],
+     "--residual-memory-steps must be an integer in [1, 100000]"),
+    (["--residual-on", "hybrid_ls", "--residual-memory-steps", "3"], "needs --residual-memory"),
 ])
 def test_residual_errors_are_one_line(argv, message, tmp_path, capsys):
     assert main(["train", "--env", ENV_ID, "--algo", "ppo", "--out", str(tmp_path / "r"), *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
     assert not (tmp_path / "r").exists()
+
+
+def test_memory_appends_the_mean_of_the_first_k_readings_and_holds_it_in_training_and_evaluation(tmp_path, capsys):
+    """``--residual-memory ft_force,ft_torque --residual-memory-steps 3``: the agent's input ends with the mean of
+    the episode's first 3 F/T readings (the bias at rest), held afterwards; sb3:DIR rebuilds it."""
+    kw = {**SHORT, "ft_force_noise_std": 0.2, "ft_bias_random_std": 0.5}
+    out = tmp_path / "mem"
+    code = main(["train", "--env", ENV_ID, "--algo", "ppo", "--timesteps", "256", "--n-envs", "1", "--out",
+                 str(out), "--env-kwargs", json.dumps(kw), "--residual-on", "hybrid_ls", "--residual-memory",
+                 "ft_force,ft_torque", "--residual-memory-steps", "3", "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    run = json.loads((out / "run.json").read_text())
+    assert run["residual"]["memory"] == {"blocks": ["ft_force", "ft_torque"], "steps": 3}
+
+    env = gym.make(ENV_ID, **kw)
+    wrapped = ResidualWrapper(gym.make(ENV_ID, **kw), run["residual"])
+    n_obs, n_act = env.observation_space.shape[0], env.action_space.shape[0]
+    assert wrapped.observation_space.shape == (n_obs + n_act + 6,)
+    obs, _ = env.reset(seed=5)
+    wobs, _ = wrapped.reset(seed=5)
+    readings = [obs[:6]]
+    for t in range(8):
+        np.testing.assert_array_equal(wobs[:n_obs], obs)
+        np.testing.assert_allclose(wobs[-6:], np.mean(readings[:3], axis=0), atol=1e-6)
+        a = np.zeros(n_act, np.float32)
+        obs, *_ = env.step(wrapped.controller.combine(wrapped._a_base, a))
+        wobs, *_ = wrapped.step(a)
+        readings.append(obs[:6])
+    assert not np.allclose(readings[0], readings[3])  # noisy readings: the held mean is not the latest reading
+    # a new episode starts a new memory
+    obs, _ = env.reset(seed=6)
+    wobs, _ = wrapped.reset(seed=6)
+    np.testing.assert_allclose(wobs[-6:], obs[:6], atol=1e-6)
+
+    from agents.sb3_policy import SB3Policy
+
+    def factory(e):
+        return SB3Policy(e.observation_space, e.action_space, e.unwrapped.policy_params(), run_dir=str(out),
+                         env_id=ENV_ID)
+
+    pol = factory(gym.make(ENV_ID, **kw))
+    obs, _ = wrapped.reset(seed=7)
+    total, done = 0.0, False
+    while not done:
+        obs, r, term, trunc, _ = wrapped.step(pol._agent_act(obs))
+        total += r
+        done = term or trunc
+    res = evaluate(ENV_ID, factory, episodes=1, seed=7, env_kwargs=kw, progress=False, keep_traces=0)
+    assert res["per_episode"][0]["metrics"]["episode_return"] == pytest.approx(total, abs=1e-9)

@@ -318,17 +318,24 @@ def residual_arg(args) -> dict | None:
     """``--residual-on POLICY [--residual-scale S] [--residual-policy-kwargs JSON]`` -> the residual record
     (agents/residual.py), with one-line errors for an unknown base or one that does not drive the env."""
     if not getattr(args, "residual_on", None):
-        if getattr(args, "residual_policy_kwargs", None):
-            raise CLIError("--residual-policy-kwargs needs --residual-on POLICY")
+        for flag in ("residual_policy_kwargs", "residual_memory", "residual_memory_steps"):
+            if getattr(args, flag, None) is not None:
+                raise CLIError(f"--{flag.replace('_', '-')} needs --residual-on POLICY")
         return None
     if args.resume:
         raise CLIError("--residual-on is not for --resume: a resumed run keeps the residual base it was started with")
-    from agents.residual import DEFAULT_SCALE, residual_spec
+    from agents.residual import DEFAULT_MEMORY_STEPS, DEFAULT_SCALE, residual_spec
 
     scale = DEFAULT_SCALE if args.residual_scale is None else args.residual_scale
+    memory_arg, steps_arg = getattr(args, "residual_memory", None), getattr(args, "residual_memory_steps", None)
+    memory = [b.strip() for b in memory_arg.split(",")] if memory_arg else None
+    if steps_arg is not None and not memory:
+        raise CLIError("--residual-memory-steps needs --residual-memory BLOCK[,BLOCK]")
+    steps = DEFAULT_MEMORY_STEPS if steps_arg is None else steps_arg
     try:
         spec = residual_spec(args.env, args.residual_on, parse_json_arg("--residual-policy-kwargs",
-                                                                        args.residual_policy_kwargs), scale)
+                                                                        args.residual_policy_kwargs), scale,
+                             memory, steps)
     except ValueError as e:
         raise CLIError(str(e)) from None
     if not args.quiet:
@@ -620,6 +627,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--residual-scale", type=float, default=None,
                    help="largest residual correction, as a fraction of the action range (default 0.1)")
     p.add_argument("--residual-policy-kwargs", default=None, help="JSON object of the base controller's parameters")
+    p.add_argument("--residual-memory", default=None, metavar="BLOCK[,BLOCK]",
+                   help="residual: also give the agent the mean of these observation blocks (obs_layout names, "
+                        "e.g. ft_force,ft_torque) over the episode's first observations")
+    p.add_argument("--residual-memory-steps", type=int, default=None, metavar="K",
+                   help="residual memory: average the first K observations (default 10)")
     p.add_argument("--dataset", default=None, help="Minari dataset id for --algo bc")
     p.add_argument("--bc-episodes", type=POSITIVE, default=None, help="bc: use the dataset's first N episodes (all)")
     p.add_argument("--epochs", type=POSITIVE, default=None, help="bc: passes over the data (agents/bc.py default)")
