@@ -49,3 +49,30 @@ def test_config_env_kwargs_must_be_mappings(tmp_path):
     for key in ("env_kwargs", "eval_env_kwargs"):
         with pytest.raises(ConfigError, match=key):
             load_hyperparameters("ppo", ENV_ID, _config(tmp_path, **{key: ["action_mode", "twist"]}))
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_shipped_offpolicy_heart_rows_train_on_the_learnable_interface_and_evaluate_on_the_envs_reward(algo, tmp_path):
+    """configs/agents/{sac,td3}.yml, BeatingHeart-v2/v3: origin_twist + relative observation, the termination
+    term down-weighted for training only (still costlier than the discounted runaway), the env's reward in
+    evaluation."""
+    import gymnasium as gym
+
+    default = gym.make(ENV_ID).unwrapped.rewards.weights
+    for env_id in (ENV_ID, "SurgEnvs/BeatingHeart-v3"):
+        hp, _ = load_hyperparameters(algo, env_id)
+        kw = hp["env_kwargs"]
+        assert kw["action_mode"] == "origin_twist" and kw["obs_mode"] == "relative"
+        w_train = gym.make(env_id, **kw).unwrapped.rewards.weights
+        w_eval = gym.make(env_id, **{**kw, **hp["eval_env_kwargs"]}).unwrapped.rewards.weights
+        assert w_eval == default
+        assert w_train["position"] == default["position"] and w_train["orientation"] == default["orientation"]
+        # a crash with the 20 s horizon ahead (2000 steps) costs more than staying at the runaway distance forever
+        # under the discount, per unit of that distance's reward: |w| * 2000 > 1 / (1 - gamma)
+        assert 0 < -w_train["termination"] < 1 and -w_train["termination"] * 2000 > 1 / (1 - hp["gamma"])
+    out = tmp_path / algo
+    train(ENV_ID, algo, out=str(out), timesteps=200, env_kwargs={"horizon_s": 0.5}, progress=False,
+          tensorboard=False)
+    run = json.loads((out / "run.json").read_text())
+    ev = evaluation_env_kwargs(run)
+    assert gym.make(ENV_ID, **ev).unwrapped.rewards.weights == default and ev["obs_mode"] == "relative"

@@ -67,9 +67,33 @@ SurgEnvs/VesselClamping-v0: &vessel_clamping
   gradient_steps: 2
   policy_kwargs: "dict(net_arch=[128, 128])"
 
-# v2 (learnable reward, -log(1 + J) per term): the same hyperparameters; README "Learning the heart task"
-SurgEnvs/BeatingHeart-v2: *beating_heart
-SurgEnvs/BeatingHeart-v3: *beating_heart  # v2 with the harmonic phases from motion (same learning problem without a recording)
+# v2 (learnable reward, -log(1 + J) per term) and v3: the agent's interface is the tool origin's velocity
+# (origin_twist, 0.1 m/s, 1 rad/s) from the 16 relative-error features; for training only, the termination term's
+# weight is 0.01 (a crash costs ~140 instead of ~14,000 on one step, still more than the 0.9-discounted cost of
+# staying at the runaway distance, 71); evaluation on the env's own reward. README "Off-policy update schedules".
+SurgEnvs/BeatingHeart-v2: &beating_heart_learnable
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  normalize: {norm_obs: true, norm_reward: false}
+  env_kwargs:
+    action_mode: origin_twist
+    obs_mode: relative
+    max_linear_velocity: 0.1
+    max_angular_velocity: 1.0
+    reward_weights: {position: -1.0, orientation: -1.0, termination: -0.01}
+  eval_env_kwargs:
+    reward_weights: {position: -1.0, orientation: -1.0, termination: -1.0}
+  learning_starts: 1000
+  buffer_size: 300000
+  batch_size: 256
+  gamma: 0.9
+  learning_rate: !!float 1e-3
+  train_freq: 4
+  gradient_steps: 4
+  noise_type: 'normal'
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[64, 64])"
+SurgEnvs/BeatingHeart-v3: *beating_heart_learnable  # v2 with the harmonic phases from motion (same learning problem without a recording)
 
 # v1 changes the liquid's flow constants, not the task or its spaces: the same hyperparameters
 SurgEnvs/CleaningSuction-v1: *cleaning_suction
