@@ -76,3 +76,17 @@ def test_shipped_offpolicy_heart_rows_train_on_the_learnable_interface_and_evalu
     run = json.loads((out / "run.json").read_text())
     ev = evaluation_env_kwargs(run)
     assert gym.make(ENV_ID, **ev).unwrapped.rewards.weights == default and ev["obs_mode"] == "relative"
+
+
+def test_shipped_td3_trocar_rows_shape_the_alive_bonus_for_training_only():
+    """configs/agents/td3.yml, TrocarTeleop-v0/v1: alive bonus raised in training, the env's reward in evaluation."""
+    import gymnasium as gym
+
+    for env_id in ("SurgEnvs/TrocarTeleop-v0", "SurgEnvs/TrocarTeleop-v1"):
+        default = gym.make(env_id).unwrapped.rewards.weights
+        hp, _ = load_hyperparameters("td3", env_id)
+        w_train = gym.make(env_id, **hp["env_kwargs"]).unwrapped.rewards.weights
+        w_eval = gym.make(env_id, **{**hp["env_kwargs"], **hp["eval_env_kwargs"]}).unwrapped.rewards.weights
+        assert w_eval == default
+        assert w_train["alive"] > default["alive"]
+        assert {k: v for k, v in w_train.items() if k != "alive"} == {k: v for k, v in default.items() if k != "alive"}

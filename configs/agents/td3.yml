@@ -1,19 +1,30 @@
 # TD3 hyperparameters per env, rl-baselines3-zoo format (see ppo.yml). Trocar, clamping and suction rows:
 # train_freq 8 / gradient_steps 2 as in sac.yml.
+# Trocar (gradient_steps 4, not 2): with the SAC row's schedule TD3's deterministic actor saturated at +-1 within
+# 30k steps and every episode ended on the 20 N limit (the env's reward has no crash cost, so crashing fast was a
+# local optimum); what made it learn (README "Off-policy update schedules"): the alive bonus at 5 instead of 1 in training only (evaluation on
+# the env's reward), broader exploration (noise 0.2) and random actions for the first 5,000 steps, a slower actor
+# (lr 3e-4, policy_delay 4), 4 gradient steps every 8 env steps and a 256x256 network.
 SurgEnvs/TrocarTeleop-v0: &trocar_teleop
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
   normalize: true
-  learning_starts: 1000
+  env_kwargs:
+    reward_weights: {alive: 5.0}
+  eval_env_kwargs:
+    reward_weights: {alive: 1.0}
+  learning_starts: 5000
   buffer_size: 300000
-  batch_size: 512
+  batch_size: 256
   gamma: 0.99
-  learning_rate: !!float 1e-3
+  tau: 0.005
+  learning_rate: !!float 3e-4
   noise_type: 'normal'
-  noise_std: 0.1
+  noise_std: 0.2
+  policy_delay: 4
   train_freq: 8
-  gradient_steps: 2
-  policy_kwargs: "dict(net_arch=[64, 64])"
+  gradient_steps: 4
+  policy_kwargs: "dict(net_arch=[256, 256])"
 
 # v1 trains with the same hyperparameters
 SurgEnvs/TrocarTeleop-v1: *trocar_teleop
