@@ -33,7 +33,9 @@ def test_smoke_train_save_reload_evaluate(algo, steps, tmp_path, capsys):
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "done" and run["timesteps_done"] >= steps and run["algo"] == algo
     cfg = yaml.safe_load((out / "config.yml").read_text())
-    assert cfg["env_kwargs"] == SHORT and cfg["hyperparameters"]["policy"] == "MlpPolicy"
+    # the row's own env kwargs (the TD3 trocar row shapes the training reward), then the command line's
+    assert cfg["env_kwargs"] == {**hp.get("env_kwargs", {}), **SHORT}
+    assert cfg["hyperparameters"]["policy"] == "MlpPolicy"
     assert (out / "final_model.zip").exists() and (out / "vecnormalize.pkl").exists()
     assert any((out / "tb").rglob("events.out.tfevents*"))
     assert list((out / "checkpoints").glob("rl_model_*_steps.zip"))

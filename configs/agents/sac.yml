@@ -93,7 +93,8 @@ SurgEnvs/BeatingHeart-v2: &beating_heart_learnable
   gradient_steps: 4
   ent_coef: 'auto_0.01'
   policy_kwargs: "dict(net_arch=[64, 64])"
-SurgEnvs/BeatingHeart-v3: *beating_heart_learnable  # v2 with the harmonic phases from motion (same learning problem without a recording)
+# v3: v2 with the harmonic phases from motion (the same learning problem without a recording)
+SurgEnvs/BeatingHeart-v3: *beating_heart_learnable
 
 # v1 changes the liquid's flow constants, not the task or its spaces: the same hyperparameters
 SurgEnvs/CleaningSuction-v1: *cleaning_suction

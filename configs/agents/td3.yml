@@ -2,9 +2,9 @@
 # train_freq 8 / gradient_steps 2 as in sac.yml.
 # Trocar (gradient_steps 4, not 2): with the SAC row's schedule TD3's deterministic actor saturated at +-1 within
 # 30k steps and every episode ended on the 20 N limit (the env's reward has no crash cost, so crashing fast was a
-# local optimum); what made it learn (README "Off-policy update schedules"): the alive bonus at 5 instead of 1 in training only (evaluation on
-# the env's reward), broader exploration (noise 0.2) and random actions for the first 5,000 steps, a slower actor
-# (lr 3e-4, policy_delay 4), 4 gradient steps every 8 env steps and a 256x256 network.
+# local optimum); what made it learn (README "Off-policy update schedules"): the alive bonus at 5 instead of 1 in
+# training only (evaluation on the env's reward), broader exploration (noise 0.2) and random actions for the first
+# 5,000 steps, a slower actor (lr 3e-4, policy_delay 4), 4 gradient steps every 8 env steps and a 256x256 network.
 SurgEnvs/TrocarTeleop-v0: &trocar_teleop
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
@@ -104,7 +104,8 @@ SurgEnvs/BeatingHeart-v2: &beating_heart_learnable
   noise_type: 'normal'
   noise_std: 0.1
   policy_kwargs: "dict(net_arch=[64, 64])"
-SurgEnvs/BeatingHeart-v3: *beating_heart_learnable  # v2 with the harmonic phases from motion (same learning problem without a recording)
+# v3: v2 with the harmonic phases from motion (the same learning problem without a recording)
+SurgEnvs/BeatingHeart-v3: *beating_heart_learnable
 
 # v1 changes the liquid's flow constants, not the task or its spaces: the same hyperparameters
 SurgEnvs/CleaningSuction-v1: *cleaning_suction
