@@ -158,8 +158,9 @@ def agent_observation_space(observation_space, action_space) -> gym.spaces.Box:
 class ResidualWrapper(gym.Wrapper):
     """The env as the residual agent sees it: observation ``[o, a_base(o)]`` (plus the memory, if any), action
     ``a_res`` in ``[-1, 1]`` (the env's action shape), the env's reward. ``info["base_action"]`` and
-    ``info["residual_action"]`` hold the two parts of the action sent. Episode seeds: the base is reset with the ``reset`` seed; unseeded resets draw
-    the base's seed from a generator seeded by the first seeded reset (the env's own ``np_random`` is left alone)."""
+    ``info["residual_action"]`` hold the two parts of the action sent. Episode seeds: the base is reset with the
+    ``reset`` seed; unseeded resets draw the base's seed from a generator seeded by the first seeded reset (the
+    env's own ``np_random`` is left alone)."""
 
     def __init__(self, env: gym.Env, spec: Mapping):
         super().__init__(env)
