@@ -10,7 +10,9 @@ Conventions (they are what the numbers mean):
   numbers are reproducible).
 * Against a reference controller ``ref`` on an env, the score is normalised with the ``zero`` policy (hold still)
   as the floor: ``s = (R - R_zero) / (R_ref - R_zero)`` on the episode return, so ``ref`` scores 1 and holding still
-  0. The optimality gap is ``mean(max(1 - s, 0))`` (0: every run at least as good as the reference), the
+  0. Where the reference does not score above holding still (``R_ref <= R_zero``: an env whose reward ranks
+  inaction first) there is no such scale: no normalised score or optimality gap is given (``not_normalised`` says
+  why), only the probability of improvement. The optimality gap is ``mean(max(1 - s, 0))`` (0: every run at least as good as the reference), the
   probability of improvement ``P(R_agent > R_ref)`` (Mann-Whitney U; the reference is deterministic given the
   episode seeds, so it is one run: PI is the fraction of seeds that beat it, with a bootstrap CI over seeds).
 * Across envs (the ``aggregate`` block) the tasks are the envs, each normalised against its paper controller
@@ -85,9 +87,10 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS) -
 
 
 def normalized(returns, reference: float, floor: float) -> np.ndarray | None:
-    """``(R - floor) / (reference - floor)``; None when reference and floor coincide (nothing to normalise by)."""
+    """``(R - floor) / (reference - floor)``; None when the reference does not score above the floor (equal: nothing
+    to normalise by; below: the scale would flip, an agent worse than holding still would come out above 1)."""
     span = reference - floor
-    if not np.isfinite(span) or abs(span) < 1e-12 * max(1.0, abs(reference)):
+    if not np.isfinite(span) or span < 1e-12 * max(1.0, abs(reference)):
         return None
     return (np.asarray(returns, dtype=float) - floor) / span
 
@@ -99,7 +102,10 @@ def _run_means(runs, key):
 def _vs_reference(agent_returns, ref_return, zero_return, reps):
     s = normalized(agent_returns, ref_return, zero_return)
     out = {"reference_return": ref_return, "zero_return": zero_return}
-    if s is not None:
+    if s is None:
+        out["not_normalised"] = ("R_ref = R_zero" if ref_return == zero_return else
+                                 "R_ref < R_zero: the reference scores below holding still")
+    else:
         out["normalized_iqm"] = interval(s, "iqm", reps)
         out["optimality_gap"] = interval(s, "optimality_gap", reps)
     out["probability_of_improvement"] = probability_of_improvement(agent_returns, np.array([ref_return]), reps)
@@ -199,7 +205,7 @@ def markdown(stats: dict) -> str:
                   "|---|---|---|---|---|"]
         for algo, row in algos.items():
             for ref, v in row["vs_reference"].items():
-                nq = _ci(v["normalized_iqm"]) if "normalized_iqm" in v else "- (R_ref = R_zero)"
+                nq = _ci(v["normalized_iqm"]) if "normalized_iqm" in v else f"- ({v.get('not_normalised', '')})"
                 og = _ci(v["optimality_gap"]) if "optimality_gap" in v else "-"
                 lines.append(f"| {algo} | {ref} | {nq} | {og} | {_ci(v['probability_of_improvement'])} |")
         lines.append("")

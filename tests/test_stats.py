@@ -46,6 +46,8 @@ def test_interval_is_the_interquartile_mean_with_a_bootstrap_ci():
 def test_normalisation_and_comparison_against_each_reference():
     np.testing.assert_allclose(normalized([20.0, 100.0, 140.0], 100.0, 20.0), [0.0, 1.0, 1.5])
     assert normalized([1.0], 5.0, 5.0) is None
+    # a reference below holding still gives no scale (it would flip: a worse-than-zero agent would score above 1)
+    assert normalized([-2904.0], -456.0, -150.0) is None
     better = benchmark_statistics(_results([110, 120, 130, 140, 150]), {ENV: ["hybrid_constant", "hybrid_ls"]},
                                   {ENV: "hybrid_ls"}, {ENV: ("episode_return", "rms_lateral_force_N")}, reps=200)
     row = better["envs"][ENV]["ppo"]
@@ -65,6 +67,19 @@ def test_normalisation_and_comparison_against_each_reference():
     assert agg["envs"] == [ENV] and agg["optimality_gap"]["value"] == pytest.approx(ls["optimality_gap"]["value"])
     text = markdown(worse)
     assert "| ppo | hybrid_ls |" in text and "0.2 [" in text and "Across envs" in text
+
+
+def test_a_reference_below_holding_still_gets_no_normalised_score():
+    """CleaningSuction-v1's reward ranks holding still (-150) above the paper controller (-456): a normalised return
+    against it would flip the scale (an agent at -2904 would come out at 9.0); only P(improvement) is reported."""
+    st = benchmark_statistics(_results([-2904, -1644, -1000, -500, -300], ref=-456.0, zero=-150.0),
+                              {ENV: ["hybrid_ls"]}, {ENV: "hybrid_ls"}, {ENV: ("episode_return",)}, reps=200)
+    ls = st["envs"][ENV]["ppo"]["vs_reference"]["hybrid_ls"]
+    assert "normalized_iqm" not in ls and "optimality_gap" not in ls
+    assert "below holding still" in ls["not_normalised"]
+    assert ls["probability_of_improvement"]["value"] == pytest.approx(0.2)  # -300 beats -456
+    assert "ppo" not in st["aggregate"]
+    assert "| ppo | hybrid_ls | - (R_ref < R_zero" in markdown(st)
 
 
 def test_curve_band_follows_the_seeds():
