@@ -59,6 +59,9 @@ _HEART_POLICIES = MappingProxyType({"duindam_sastry": _NONE, "heart_feedback": _
 _HEART_METRICS = ("episode_return", "rms_position_error_mm", "max_position_error_mm", "rms_orientation_error_deg",
                   "episode_length", "survived_fraction", "collided")
 _SUCTION_POLICIES = MappingProxyType({"sweep_and_suction": _NONE, "sweep_no_force": _NONE})
+#: CleaningSuction-v1 and v2 (v1 with the early-termination charge, as VesselClamping-v2)
+_SUCTION_V1 = MappingProxyType({"liquid_model": "thin_film"})
+_SUCTION_V2 = MappingProxyType({**_SUCTION_V1, "termination_charge": True})
 _SUCTION_METRICS = ("episode_return", "coverage", "residual_liquid", "spill_outside_region", "time_to_finish_s",
                     "max_lateral_force_N", "max_tissue_force_N", "cost")
 #: BeatingHeart-v1: the constructor arguments whose v0 values (the class defaults) v1 replaces
@@ -82,6 +85,9 @@ _CLAMPING_POLICIES = MappingProxyType({
 _CLAMPING_V1 = MappingProxyType({"vessel_on_organ": True, "stiff_clamp_contacts": True, "vessel_radius": 0.002,
                                  "clamp_clearance": 0.0003, "clearance_at": "jaw_corners",
                                  "clamp_opening_range": (0.5, 1.5), "clamp_min_squeeze_N": 0.5})
+#: VesselClamping-v2: v1 with the early-termination charge (a failure costs the worst step's reward for every step
+#: left to the horizon, so that crashing early never pays)
+_CLAMPING_V2 = MappingProxyType({**_CLAMPING_V1, "termination_charge": True})
 _CLAMPING_METRICS = ("episode_return", "clamp_success", "feature_error_px", "phi_error_deg", "alpha_error_px",
                      "time_to_converge_s", "max_lateral_force_N", "max_tissue_force_N", "cost")
 
@@ -140,7 +146,7 @@ ENVS: tuple[EnvEntry, ...] = (
         entry_point="surg_envs.envs.cleaning_suction:CleaningSuctionEnv",
         description="CleaningSuction with the liquid flowing like a saline film (lubrication-law flow constants, "
                     "a 50 um film held by the tissue), so suction is not starved by slow inflow.",
-        kwargs=MappingProxyType({"liquid_model": "thin_film"}),
+        kwargs=_SUCTION_V1,
         recorder="surg_envs.metrics.suction:SuctionRecorder",
         key_metrics=_SUCTION_METRICS,
         policies=_SUCTION_POLICIES,
@@ -205,6 +211,30 @@ ENVS: tuple[EnvEntry, ...] = (
         policies=_HEART_POLICIES,
         reference_policy="duindam_sastry",
         vector_entry_point=HEART_VECTOR,
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/VesselClamping-v2",
+        entry_point="surg_envs.envs.vessel_clamping:VesselClampingEnv",
+        description="VesselClamping-v1 with an early-termination charge: a safety-limit end costs the worst step's "
+                    "reward for every step left to the horizon, so crashing early never pays (Krupa et al.).",
+        kwargs=_CLAMPING_V2,
+        recorder="surg_envs.metrics.clamping:ClampingRecorder",
+        key_metrics=_CLAMPING_METRICS,
+        policies=_CLAMPING_POLICIES,
+        reference_policy="visual_servo_staged",
+        vector_entry_point="surg_envs.vector.fallback:VesselClampingSyncVectorEnv",
+    ),
+    EnvEntry(
+        id=f"{NAMESPACE}/CleaningSuction-v2",
+        entry_point="surg_envs.envs.cleaning_suction:CleaningSuctionEnv",
+        description="CleaningSuction-v1 with an early-termination charge: a safety-limit end costs the worst "
+                    "step's reward for every step left to the horizon, so crashing early never pays.",
+        kwargs=_SUCTION_V2,
+        recorder="surg_envs.metrics.suction:SuctionRecorder",
+        key_metrics=_SUCTION_METRICS,
+        policies=_SUCTION_POLICIES,
+        reference_policy="sweep_and_suction",
+        vector_entry_point="surg_envs.vector.fallback:CleaningSuctionSyncVectorEnv",
     ),
 )
 _BY_ID = {e.id: e for e in ENVS}

@@ -9,11 +9,13 @@ small:
   SurgEnvs/TrocarTeleop-v1: {ppo: 400000, sac: 30000, td3: 30000}
   SurgEnvs/BeatingHeart-v0: {ppo: 300000, sac: 25000, td3: 25000}
   SurgEnvs/CleaningSuction-v0: {ppo: 200000, sac: 15000, td3: 15000}
-  SurgEnvs/CleaningSuction-v1: {ppo: 200000, sac: 15000, td3: 15000}
+  SurgEnvs/CleaningSuction-v1: &suction_small {ppo: 200000, sac: 15000, td3: 15000}
+  SurgEnvs/CleaningSuction-v2: *suction_small
   SurgEnvs/BeatingHeart-v1: {ppo: 300000, sac: 25000, td3: 25000}
   # v2/v3 PPO rows train with the learnable interface of configs/agents/ppo.yml (README "Learning the heart task"):
   # heart_feedback's level at 100-200k steps, flat from 200k to 1M, so 200k is their small budget
   SurgEnvs/BeatingHeart-v2: {ppo: 200000, sac: 25000, td3: 25000}
   SurgEnvs/BeatingHeart-v3: {ppo: 200000, sac: 25000, td3: 25000}
   SurgEnvs/VesselClamping-v0: {ppo: 300000, sac: 20000, td3: 20000}
-  SurgEnvs/VesselClamping-v1: {ppo: 300000, sac: 20000, td3: 20000}
+  SurgEnvs/VesselClamping-v1: &clamping_small {ppo: 300000, sac: 20000, td3: 20000}
+  SurgEnvs/VesselClamping-v2: *clamping_small

@@ -101,3 +101,16 @@ SurgEnvs/CleaningSuction-v1: *cleaning_suction
 
 # v1 (the vessel on the organ, a clamp must hold it): the same hyperparameters
 SurgEnvs/VesselClamping-v1: *vessel_clamping
+
+# v2 (v1 + the early-termination charge): v1's hyperparameters; for training only the charge is capped at
+# 200 steps = 1 / (1 - gamma): a crash still costs more than the discounted cost of the worst continuation forever,
+# without a one-step charge of up to ~7e5 (clamping) / ~2.4e6 (suction) that swamps the reward normalisation;
+# evaluation scores v2's own reward (the full charge), as the reference controllers are scored
+SurgEnvs/CleaningSuction-v2:
+  <<: *cleaning_suction
+  env_kwargs: {termination_charge_steps: 200}
+  eval_env_kwargs: {termination_charge_steps: 0}
+SurgEnvs/VesselClamping-v2:
+  <<: *vessel_clamping
+  env_kwargs: {termination_charge_steps: 200}
+  eval_env_kwargs: {termination_charge_steps: 0}

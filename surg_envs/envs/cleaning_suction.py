@@ -28,7 +28,7 @@ from surg_envs.physiology.surface_liquid import LiquidLayer, thin_film_constants
 from surg_envs.sensors.camera import Camera, upload_assets
 from surg_envs.sensors.laser_features import LaserFeatureTracker
 from surg_envs.sensors.laser_spot import LaserSpots
-from surg_envs.tasks.reward_terms import RewardTerms
+from surg_envs.tasks.reward_terms import TERMINATION, RewardTerms, TerminationCharge, termination_weights
 from surg_envs.validation import check_choice, check_int, check_number, check_positive
 
 OBS_MODES = ("features", "pixels")
@@ -196,6 +196,8 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         tissue_force_limit: float = 1.0,
         hard_tissue_force_limit: float = 5.0,
         contact_threshold: float = 0.05,
+        termination_charge: bool = False,
+        termination_charge_steps: int = 0,
         reward_weights: dict[str, float] | None = None,
         **arm_kwargs,
     ):
@@ -226,8 +228,11 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self.hard_tissue_force_limit = check_number("hard_tissue_force_limit", hard_tissue_force_limit,
                                                     self.tissue_force_limit, 1e4)
         self.contact_threshold = check_number("contact_threshold", contact_threshold, 0.0, self.tissue_force_limit)
-        self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
+        self.rewards = RewardTerms(termination_weights(DEFAULT_REWARD_WEIGHTS, termination_charge,
+                                                       termination_charge_steps), reward_weights)
         self.arm = TrocarArm(self.model, self.data, **arm_kwargs)
+        self.termination = TerminationCharge.for_rewards(self.rewards, self.reward_term_ranges(), self.horizon_s,
+                                                         self.control_dt, termination_charge_steps)
         self.action_mode = self.arm.action_mode
         self.physics = SuctionPhysics(self.model, self.data)
         self._make_sensors()
@@ -568,7 +573,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         d_spill, self._spilled = spilled - self._spilled, spilled
         cov_prev, self._cov_rewarded = self._cov_rewarded, info["coverage"]
         finished, self._just_finished = self._just_finished, False
-        return {
+        terms = {
             "cleaning": info["coverage"] - cov_prev,
             "residual_liquid": self._in_patient() / REF_VOLUME * self.control_dt,
             "spill": d_spill / REF_VOLUME,
@@ -578,6 +583,24 @@ class CleaningSuctionEnv(MujocoTaskEnv):
             "time": 1.0,
             **self.arm.reward_terms(self._action[:6]),
         }
+        if self.termination is not None:  # v2: a failure (or an unstable step) is charged, finishing is not
+            terms[TERMINATION] = self.termination.term(float(self.data.time), terminated and not finished)
+        return terms
+
+    def reward_term_ranges(self) -> dict[str, tuple[float, float]]:
+        """The range of each reward term (but ``termination``) on a step that does not end the episode: the caps
+        the termination charge is computed from. ``cleaning``, ``finished``, ``tissue_suction``, ``time`` in
+        [0, 1] (the contamination only washes off, so the coverage never drops); ``residual_liquid`` and ``spill``
+        up to the liquid the pump can jet within the horizon, ``max_flow * horizon_s`` (in mL; ``residual_liquid``
+        times ``control_dt``; no step can newly spill more liquid than was jetted, nor suck more back than is
+        spilled); ``tissue_force`` up to ``(hard_tissue_force_limit / tissue_force_limit)^2`` (a larger force
+        terminates); the arm's ``lateral_force`` and ``action_rate``."""
+        jet_ml = self.max_flow * self.horizon_s / REF_VOLUME
+        return {"cleaning": (0.0, 1.0), "residual_liquid": (0.0, jet_ml * self.control_dt),
+                "spill": (-jet_ml, jet_ml),
+                "tissue_force": (0.0, (self.hard_tissue_force_limit / self.tissue_force_limit) ** 2),
+                "tissue_suction": (0.0, 1.0), "finished": (0.0, 1.0), "time": (0.0, 1.0),
+                **self.arm.reward_term_ranges()}
 
     def _unstable_info(self) -> dict:
         return {"success": False}

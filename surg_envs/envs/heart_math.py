@@ -15,6 +15,7 @@ from surg_envs.models import heart as tool
 from surg_envs.physiology import batch_rotations as br
 from surg_envs.physiology.heart_motion import HeartMotionModel
 from surg_envs.tasks.heart_pose_cost import error_terms_batch
+from surg_envs.tasks.reward_terms import remaining_steps  # noqa: F401 (shared with the trocar task envs)
 
 DEG = math.pi / 180.0
 #: fig. 4 reference schedule (Duindam & Sastry, Sec. V): E turned 90 deg about the normal at 7 s, Delta reduced at
@@ -59,11 +60,6 @@ def reward_terms(form: str, j_tran, j_rot, remaining, j_runaway: float) -> dict:
         return {"position": np.log1p(j_tran), "orientation": np.log1p(j_rot),
                 "termination": remaining * math.log1p(j_runaway)}
     return {"position": j_tran, "orientation": j_rot, "termination": remaining * j_runaway}
-
-
-def remaining_steps(horizon_s: float, t, control_dt: float):
-    """Control steps left to the horizon at time ``t`` (a terminating step's charge), ``max(0, round(.))``."""
-    return np.maximum(0.0, np.round((horizon_s - np.asarray(t, dtype=float)) / control_dt))
 
 
 def reference_stage(schedule: str, t) -> tuple[np.ndarray, np.ndarray]:

@@ -398,6 +398,12 @@ class TrocarArm:
         self.prev_action = a
         return {"lateral_force": lat, "action_rate": float(rate[0])}
 
+    def reward_term_ranges(self) -> dict[str, tuple[float, float]]:
+        """The ranges of the arm's reward terms on a step that does not end the episode (for an early-termination
+        charge): ``lateral_force`` up to ``(hard_force_limit / force_limit)^2`` (a larger lateral force terminates)
+        and ``action_rate`` up to 4 (actions in [-1, 1])."""
+        return {"lateral_force": (0.0, (self.hard_force_limit / self.force_limit) ** 2), "action_rate": (0.0, 4.0)}
+
     def cost(self) -> float:
         """The safety cost: 1.0 when the lateral force is above ``force_limit``, else 0.0."""
         if self.one_row:

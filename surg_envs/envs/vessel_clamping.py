@@ -18,7 +18,7 @@ from surg_envs.sensors.camera import Camera, _group_mask
 from surg_envs.sensors.laser_features import (PAPER_TARGET, FeatureReading, LaserFeatureTracker, _features, _wrap,
                                               image_features)
 from surg_envs.sensors.laser_spot import LaserSpots
-from surg_envs.tasks.reward_terms import RewardTerms
+from surg_envs.tasks.reward_terms import TERMINATION, RewardTerms, TerminationCharge, termination_weights
 from surg_envs.validation import check_bool, check_choice, check_int, check_number, check_range_pair, check_vector
 
 DEG = math.pi / 180.0
@@ -29,6 +29,7 @@ DEFAULT_REWARD_WEIGHTS = {"features": -0.2, "visibility": -0.5, "lateral_force":
                           "tissue_force": -1.0, "clamp": 2.0, "action_rate": REWARD_WEIGHTS["action_rate"]}
 #: feature error that costs 1 in the ``features`` reward term: (u_c px, v_c px, alpha px, phi rad)
 FEATURE_SCALE = np.array([20.0, 20.0, 10.0, 10.0 * DEG])
+FEATURE_TERM_CAP = 25.0  # each feature's ((s - s*) / scale)^2 is clipped at this in the ``features`` term
 #: camera pose per episode: position drawn uniformly in this box (m, world), looking at a point drawn uniformly in
 #: ``LOOK_BOX`` around the vessel centre; within the insufflated cavity of the abdomen
 CAMERA_POS_RANGE = ((0.085, 0.105), (-0.085, -0.065), (0.245, 0.26))
@@ -196,6 +197,8 @@ class VesselClampingEnv(MujocoTaskEnv):
         stiff_clamp_contacts: bool = False,
         clamp_opening_range: tuple[float, float] = (0.0, 2.0),
         clamp_min_squeeze_N: float = 0.0,
+        termination_charge: bool = False,
+        termination_charge_steps: int = 0,
         reward_weights: dict[str, float] | None = None,
         privileged: bool = False,
         width: int = 640,
@@ -263,7 +266,10 @@ class VesselClampingEnv(MujocoTaskEnv):
         self.clamp_min_squeeze = check_number("clamp_min_squeeze_N", clamp_min_squeeze_N, 0.0, scene.JAW_FORCE_MAX)
         self.tracker = LaserFeatureTracker(check_number("pixel_noise_std", pixel_noise_std, 0.0, 50.0),
                                            self.image_width, self.image_height)
-        self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
+        self.rewards = RewardTerms(termination_weights(DEFAULT_REWARD_WEIGHTS, termination_charge,
+                                                       termination_charge_steps), reward_weights)
+        self.termination = TerminationCharge.for_rewards(self.rewards, self.reward_term_ranges(), self.horizon_s,
+                                                         self.control_dt, termination_charge_steps)
         self.privileged = check_bool("privileged", privileged)
         self._build_layout()
         self.action_space = spaces.Box(-1.0, 1.0, (7,), dtype=np.float32)
@@ -551,12 +557,24 @@ class VesselClampingEnv(MujocoTaskEnv):
         return reason
 
     def _reward_terms(self, info: dict, terminated: bool) -> dict[str, float]:
-        e = np.minimum((info["feature_error"] / FEATURE_SCALE) ** 2, 25.0)
+        e = np.minimum((info["feature_error"] / FEATURE_SCALE) ** 2, FEATURE_TERM_CAP)
         # the means as NumPy's mean takes them (its sum, then one division), without its wrapper's cost
-        return {"features": float(np.add.reduce(e)) / 4.0,
-                "visibility": 1.0 - sum(self._reading.visible.tolist()) / 3.0,
-                "tissue_force": (self._contacts["tissue_force_N"] / self.tissue_force_limit) ** 2,
-                "clamp": 1.0 if self._clamped else 0.0, **self.arm.reward_terms(self._action[:6])}
+        terms = {"features": float(np.add.reduce(e)) / 4.0,
+                 "visibility": 1.0 - sum(self._reading.visible.tolist()) / 3.0,
+                 "tissue_force": (self._contacts["tissue_force_N"] / self.tissue_force_limit) ** 2,
+                 "clamp": 1.0 if self._clamped else 0.0, **self.arm.reward_terms(self._action[:6])}
+        if self.termination is not None:  # v2: every termination is a failure (and so is an unstable step)
+            terms[TERMINATION] = self.termination.term(float(self.data.time), terminated)
+        return terms
+
+    def reward_term_ranges(self) -> dict[str, tuple[float, float]]:
+        """The range of each reward term (but ``termination``) on a step that does not end the episode: the caps
+        the termination charge is computed from (``features`` <= 25, each feature's clipped error; ``visibility``,
+        ``clamp`` <= 1; ``tissue_force`` <= ``(tissue_force_hard_limit / tissue_force_limit)^2``, as a larger force
+        terminates; the arm's ``lateral_force`` and ``action_rate``)."""
+        return {"features": (0.0, FEATURE_TERM_CAP), "visibility": (0.0, 1.0),
+                "tissue_force": (0.0, (self.tissue_force_hard_limit / self.tissue_force_limit) ** 2),
+                "clamp": (0.0, 1.0), **self.arm.reward_term_ranges()}
 
     def _episode_succeeded(self, info: dict, reason: str) -> bool:
         return reason == "horizon" and info["success"]

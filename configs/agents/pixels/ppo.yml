@@ -18,3 +18,10 @@ SurgEnvs/VesselClamping-v0: &vessel_clamping_pixels
 
 # v1 (the vessel on the organ, a clamp must hold it): the same hyperparameters and the same --env-kwargs
 SurgEnvs/VesselClamping-v1: *vessel_clamping_pixels
+
+# v2 (v1 + the early-termination charge): the same hyperparameters and --env-kwargs; for training only the charge
+# is capped at 200 steps = 1 / (1 - gamma) (see ../sac.yml), evaluation on v2's own reward
+SurgEnvs/VesselClamping-v2:
+  <<: *vessel_clamping_pixels
+  env_kwargs: {termination_charge_steps: 200}
+  eval_env_kwargs: {termination_charge_steps: 0}
