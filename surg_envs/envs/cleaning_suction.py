@@ -1,4 +1,4 @@
-"""SurgEnvs/CleaningSuction-v0/v1: irrigate a region the surgeon outlines on the image, then suck the liquid up."""
+"""SurgEnvs/CleaningSuction-v0/v1/v2: irrigate a region the surgeon outlines on the image, then suck the liquid up."""
 
 from __future__ import annotations
 
@@ -131,6 +131,24 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     the suction command magnitude while the nozzle touches the tissue; ``finished`` (+10): 1 on the step the task is
     finished; ``time`` (-0.01): 1 per step; the arm's ``lateral_force`` (-1) and ``action_rate`` (-0.05).
 
+    ``termination`` (-1; only with ``termination_charge=True``, v2): zero except on a step that ends the episode by a
+    failure (every termination but ``"finished"``) or on an unstable simulation (counted as a terminating step, so
+    that blowing the simulation up never pays either); not on ``"finished"`` nor on the horizon's truncation. There
+    it is a per-step charge times the control steps left to ``horizon_s``: ending early costs as if every step left
+    had been the worst step a policy that stays inside the limits can have. The per-step charge is
+    ``-sum_i min(w_i lo_i, w_i hi_i)`` over the other terms at their ranges on a non-terminating step
+    (:meth:`reward_term_ranges`), from this env's own weights and limits: ``residual_liquid`` <= the liquid the
+    pump can jet within the horizon, ``V = max_flow * horizon_s`` (600 mL), times ``control_dt``; ``spill`` in
+    ``[-V, V]`` (loose: no step spills all the liquid, but no tighter per-step bound holds); ``tissue_force`` <=
+    ``(hard_tissue_force_limit / tissue_force_limit)^2`` = 25; ``tissue_suction``, ``time`` <= 1; the arm's
+    ``lateral_force`` <= ``(hard_force_limit / force_limit)^2`` = 16 and ``action_rate`` <= 4; ``cleaning`` and
+    ``finished`` >= 0 (the contamination only washes off). With the defaults: 0.05 * 12 + 0.2 * 600 + 25 + 1 +
+    0.01 + 16 + 0.05 * 4 = 162.81 per step (``self.termination.per_step``), up to 2.4e6 for a crash at the start
+    of a 300 s episode. ``termination_charge_steps = N > 0`` charges at most ``N`` of the steps left (0, the
+    default: all): for training with a discount gamma, ``N >= 1 / (1 - gamma)`` keeps a crash dearer than the
+    discounted worst continuation (``configs/agents/*.yml`` train v2 with ``N = 200`` at gamma 0.995 and evaluate
+    with 0).
+
     ``info``: ``coverage`` (fraction of the region's cells clean, ``c < clean_threshold``), ``residual_liquid``
     (liquid jetted and not sucked back out, i.e. on the organ, drained off it or jetted past it, / liquid jetted:
     ``1 - liquid_sucked / liquid_jetted``), ``spill_outside_region`` (liquid outside the region on the surface,
@@ -156,7 +174,8 @@ class CleaningSuctionEnv(MujocoTaskEnv):
 ``liquid_kwargs`` (LiquidLayer physics; the grid is the organ's 48 x 48; ``boundary`` defaults to ``"closed"``; over
     the constants of) ``liquid_model`` (``"v0"`` or ``"thin_film"``, see :data:`LIQUID_MODELS`), ``pixel_noise_std`` (0.5 px),
     ``coverage_goal`` (0.9), ``residual_goal`` (0.1), ``tissue_force_limit`` (1 N), ``hard_tissue_force_limit``
-    (5 N), ``contact_threshold`` (0.05 N), ``reward_weights``, ``render_mode``.
+    (5 N), ``contact_threshold`` (0.05 N), ``termination_charge`` (False; v2 True), ``termination_charge_steps``
+    (0: every step left), ``reward_weights``, ``render_mode``.
     ``reset(options=...)`` accepts ``region``, ``organ_pose``, ``depth``, ``stiffness``.
 
     ## Version history
@@ -164,6 +183,9 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     * v1: ``liquid_model="thin_film"``: the liquid flows and drains like a saline film (lubrication law at the
       0.55 mm saturation depth, D0 = 5.4e-4 m^2/s instead of 1e-4; the tissue holds a 50 um film instead of
       0.2 mm; :data:`LIQUID_MODELS`), so suction is no longer starved by slow inflow.
+    * v2: v1 with ``termination_charge=True``: a failure (a safety limit) is charged for the steps left to the
+      horizon (the ``termination`` term above). On v1 the per-step rewards are mostly penalties and a crash ends
+      them, so ending early paid (``docs/results/rl/suction_v1_small_results.md``).
     """
 
     #: the trocar arm's arguments, passed through ``**arm_kwargs`` (documented in ``envs/trocar_arm.py``)

@@ -1,4 +1,4 @@
-"""SurgEnvs/VesselClamping-v0/v1: laser-spot visual servoing through a trocar to clamp a vessel (Krupa et al., Sec. 2)."""
+"""SurgEnvs/VesselClamping-v0/v1/v2: laser-spot visual servoing through a trocar to clamp a vessel (Krupa et al., Sec. 2)."""
 
 from __future__ import annotations
 
@@ -111,6 +111,22 @@ class VesselClampingEnv(MujocoTaskEnv):
     ``(|f_tissue| / tissue_force_limit)^2``, the net contact force of the jaws on organ and vessel; ``clamp`` (+2.0):
     1 while the vessel is clamped (see below).
 
+    ``termination`` (-1; only with ``termination_charge=True``, v2): zero except on a step that ends the episode by
+    termination (every termination here is a failure) or on an unstable simulation (counted as a terminating step,
+    :meth:`MujocoTaskEnv._unstable_step`, so that blowing the simulation up never pays either); not on the
+    horizon's truncation. There it is a per-step charge times the control steps left to ``horizon_s``: ending the
+    episode early costs as if every step left had been the worst step a policy that stays inside the limits can
+    have. The per-step charge is ``-sum_i min(w_i lo_i, w_i hi_i)`` over the other terms at their ranges on a
+    non-terminating step (:meth:`reward_term_ranges`), from this env's own weights and limits (so it follows
+    ``reward_weights``, ``force_limit``...): ``features`` <= 25, ``visibility`` <= 1, ``lateral_force`` <=
+    ``(hard_force_limit / force_limit)^2`` = 16, ``tissue_force`` <= ``(tissue_force_hard_limit /
+    tissue_force_limit)^2`` = 25, ``action_rate`` <= 4, ``clamp`` >= 0: with the defaults 0.2 * 25 + 0.5 + 16 + 25 +
+    0.05 * 4 = 46.7 per step (``self.termination.per_step``), up to 46.7 * 15,000 = 7.0e5 for a crash at the start
+    of a 150 s episode. ``termination_charge_steps = N > 0`` charges at most ``N`` of the steps left (0, the
+    default: all of them): for training with a discount gamma, ``N >= 1 / (1 - gamma)`` keeps a crash dearer than
+    the discounted worst continuation (``configs/agents/*.yml`` train v2 with ``N = 200`` at gamma 0.995 and
+    evaluate with 0).
+
     ``info``: ``features``, ``features_true`` (noise-free), ``target``, ``feature_error`` (s* - s, true),
     ``feature_error_px`` (|(u, v) error|), ``alpha_error_px``, ``phi_error_deg``, ``features_converged``,
     ``marker_visible``, ``spot_in_image``, ``spot_occluded``, ``led_occluded``, ``jaw_opening_m``,
@@ -148,7 +164,8 @@ class VesselClampingEnv(MujocoTaskEnv):
     ``models/clamping.py: CLAMP_SOLREF`` instead of MuJoCo's default, which let the jaws sink 1.3 mm into each side
     of the light vessel), ``clamp_opening_range`` ((0, 2) diameters; v1 (0.5, 1.5)), ``clamp_min_squeeze_N`` (0;
     v1 0.5 N), ``tol_uv_px`` (3), ``tol_alpha_px`` (2), ``tol_phi_deg`` (3),
-    ``tissue_force_limit`` (2 N), ``tissue_force_hard_limit`` (10 N), ``reward_weights``, ``privileged``,
+    ``tissue_force_limit`` (2 N), ``tissue_force_hard_limit`` (10 N), ``termination_charge`` (False; v2 True),
+    ``termination_charge_steps`` (0: every step left), ``reward_weights``, ``privileged``,
     ``render_mode``, ``width``/``height`` of ``render()`` (640x480), ``camera`` (``overview``, ``laparoscope`` or
     ``endoscope``).
 
@@ -160,6 +177,10 @@ class VesselClampingEnv(MujocoTaskEnv):
       diameters, >= 0.5 N squeeze per jaw). On v0 the target put the jaw tips 0.5 mm above the axis of the 3 mm
       vessel: closing, the jaws pushed it down through the organ and met above it (opening 0 mm, ~0.01 N of
       grazing contact), which v0's rule counted as clamped while the grazes lasted (issue 12).
+    * v2: v1 with ``termination_charge=True``: a termination (a safety limit) is charged for the steps left to the
+      horizon (the ``termination`` term above). On v1 the per-step rewards are all penalties and a crash ends them,
+      so ending early paid: agents that hit the 20 N lateral limit within seconds scored -900..-3,400 against
+      visual_servo_staged's -1.9e4 over the full horizon (``docs/results/rl/clamping_v1_small_results.md``).
     """
 
     #: the trocar arm's arguments, passed through ``**arm_kwargs`` (documented in ``envs/trocar_arm.py``)
