@@ -38,6 +38,8 @@ POLICIES = {
     "SurgEnvs/BeatingHeart-v2": ("zero", "random", "duindam_sastry"),
     "SurgEnvs/BeatingHeart-v3": ("zero", "random", "duindam_sastry"),
     "SurgEnvs/VesselClamping-v1": ("zero", "random", "visual_servo_staged"),
+    "SurgEnvs/VesselClamping-v2": ("zero", "random", "visual_servo_staged"),
+    "SurgEnvs/CleaningSuction-v2": ("zero", "random", "sweep_and_suction"),
 }
 #: policy parameters a recorded id needs to replay its reference exactly (the parameters' defaults changed later)
 #: (the trust gate's noise floor, hysteresis and respiratory basis size of issue 14 came after v0-v2 were recorded;

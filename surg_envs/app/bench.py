@@ -309,7 +309,7 @@ def estimator_costs(quick: bool = False) -> dict:
 
 
 SUCTION_ID = "SurgEnvs/CleaningSuction-v0"
-#: every CleaningSuction version: the liquid model's flow constants (hence its flow sub-steps) differ
+#: every CleaningSuction liquid model: the flow constants (hence the flow sub-steps) differ (v2 has v1's)
 SUCTION_IDS = ("SurgEnvs/CleaningSuction-v0", "SurgEnvs/CleaningSuction-v1")
 
 
