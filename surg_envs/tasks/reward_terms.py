@@ -68,7 +68,7 @@ class TerminationCharge:
     """
 
     def __init__(self, per_step: float, horizon_s: float, control_dt: float, charge_steps: int = 0):
-        self.per_step = check_number("termination charge per step", per_step, 0.0, 1e12)
+        self.per_step = check_number("termination charge per step", per_step, 0.0)  # finite, >= 0
         self.horizon_s, self.control_dt = float(horizon_s), float(control_dt)
         self.charge_steps = check_int("termination_charge_steps (0: every step left)", charge_steps, 0, 1e7)
 
