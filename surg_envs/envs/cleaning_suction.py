@@ -1,4 +1,4 @@
-"""SurgEnvs/CleaningSuction-v0/v1: irrigate a region the surgeon outlines on the image, then suck the liquid up."""
+"""SurgEnvs/CleaningSuction-v0/v1/v2: irrigate a region the surgeon outlines on the image, then suck the liquid up."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from surg_envs.physiology.surface_liquid import LiquidLayer, thin_film_constants
 from surg_envs.sensors.camera import Camera, upload_assets
 from surg_envs.sensors.laser_features import LaserFeatureTracker
 from surg_envs.sensors.laser_spot import LaserSpots
-from surg_envs.tasks.reward_terms import RewardTerms
+from surg_envs.tasks.reward_terms import TERMINATION, RewardTerms, TerminationCharge, termination_weights
 from surg_envs.validation import check_choice, check_int, check_number, check_positive
 
 OBS_MODES = ("features", "pixels")
@@ -131,6 +131,24 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     the suction command magnitude while the nozzle touches the tissue; ``finished`` (+10): 1 on the step the task is
     finished; ``time`` (-0.01): 1 per step; the arm's ``lateral_force`` (-1) and ``action_rate`` (-0.05).
 
+    ``termination`` (-1; only with ``termination_charge=True``, v2): zero except on a step that ends the episode by a
+    failure (every termination but ``"finished"``) or on an unstable simulation (counted as a terminating step, so
+    that blowing the simulation up never pays either); not on ``"finished"`` nor on the horizon's truncation. There
+    it is a per-step charge times the control steps left to ``horizon_s``: ending early costs as if every step left
+    had been the worst step a policy that stays inside the limits can have. The per-step charge is
+    ``-sum_i min(w_i lo_i, w_i hi_i)`` over the other terms at their ranges on a non-terminating step
+    (:meth:`reward_term_ranges`), from this env's own weights and limits: ``residual_liquid`` <= the liquid the
+    pump can jet within the horizon, ``V = max_flow * horizon_s`` (600 mL), times ``control_dt``; ``spill`` in
+    ``[-V, V]`` (loose: no step spills all the liquid, but no tighter per-step bound holds); ``tissue_force`` <=
+    ``(hard_tissue_force_limit / tissue_force_limit)^2`` = 25; ``tissue_suction``, ``time`` <= 1; the arm's
+    ``lateral_force`` <= ``(hard_force_limit / force_limit)^2`` = 16 and ``action_rate`` <= 4; ``cleaning`` and
+    ``finished`` >= 0 (the contamination only washes off). With the defaults: 0.05 * 12 + 0.2 * 600 + 25 + 1 +
+    0.01 + 16 + 0.05 * 4 = 162.81 per step (``self.termination.per_step``), up to 2.4e6 for a crash at the start
+    of a 300 s episode. ``termination_charge_steps = N > 0`` charges at most ``N`` of the steps left (0, the
+    default: all): for training with a discount gamma, ``N >= 1 / (1 - gamma)`` keeps a crash dearer than the
+    discounted worst continuation (``configs/agents/*.yml`` train v2 with ``N = 200`` at gamma 0.995 and evaluate
+    with 0).
+
     ``info``: ``coverage`` (fraction of the region's cells clean, ``c < clean_threshold``), ``residual_liquid``
     (liquid jetted and not sucked back out, i.e. on the organ, drained off it or jetted past it, / liquid jetted:
     ``1 - liquid_sucked / liquid_jetted``), ``spill_outside_region`` (liquid outside the region on the surface,
@@ -156,7 +174,8 @@ class CleaningSuctionEnv(MujocoTaskEnv):
 ``liquid_kwargs`` (LiquidLayer physics; the grid is the organ's 48 x 48; ``boundary`` defaults to ``"closed"``; over
     the constants of) ``liquid_model`` (``"v0"`` or ``"thin_film"``, see :data:`LIQUID_MODELS`), ``pixel_noise_std`` (0.5 px),
     ``coverage_goal`` (0.9), ``residual_goal`` (0.1), ``tissue_force_limit`` (1 N), ``hard_tissue_force_limit``
-    (5 N), ``contact_threshold`` (0.05 N), ``reward_weights``, ``render_mode``.
+    (5 N), ``contact_threshold`` (0.05 N), ``termination_charge`` (False; v2 True), ``termination_charge_steps``
+    (0: every step left), ``reward_weights``, ``render_mode``.
     ``reset(options=...)`` accepts ``region``, ``organ_pose``, ``depth``, ``stiffness``.
 
     ## Version history
@@ -164,6 +183,9 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     * v1: ``liquid_model="thin_film"``: the liquid flows and drains like a saline film (lubrication law at the
       0.55 mm saturation depth, D0 = 5.4e-4 m^2/s instead of 1e-4; the tissue holds a 50 um film instead of
       0.2 mm; :data:`LIQUID_MODELS`), so suction is no longer starved by slow inflow.
+    * v2: v1 with ``termination_charge=True``: a failure (a safety limit) is charged for the steps left to the
+      horizon (the ``termination`` term above). On v1 the per-step rewards are mostly penalties and a crash ends
+      them, so ending early paid (``docs/results/rl/suction_v1_small_results.md``).
     """
 
     #: the trocar arm's arguments, passed through ``**arm_kwargs`` (documented in ``envs/trocar_arm.py``)
@@ -196,6 +218,8 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         tissue_force_limit: float = 1.0,
         hard_tissue_force_limit: float = 5.0,
         contact_threshold: float = 0.05,
+        termination_charge: bool = False,
+        termination_charge_steps: int = 0,
         reward_weights: dict[str, float] | None = None,
         **arm_kwargs,
     ):
@@ -226,8 +250,11 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self.hard_tissue_force_limit = check_number("hard_tissue_force_limit", hard_tissue_force_limit,
                                                     self.tissue_force_limit, 1e4)
         self.contact_threshold = check_number("contact_threshold", contact_threshold, 0.0, self.tissue_force_limit)
-        self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
+        self.rewards = RewardTerms(termination_weights(DEFAULT_REWARD_WEIGHTS, termination_charge,
+                                                       termination_charge_steps), reward_weights)
         self.arm = TrocarArm(self.model, self.data, **arm_kwargs)
+        self.termination = TerminationCharge.for_rewards(self.rewards, self.reward_term_ranges(), self.horizon_s,
+                                                         self.control_dt, termination_charge_steps)
         self.action_mode = self.arm.action_mode
         self.physics = SuctionPhysics(self.model, self.data)
         self._make_sensors()
@@ -568,7 +595,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         d_spill, self._spilled = spilled - self._spilled, spilled
         cov_prev, self._cov_rewarded = self._cov_rewarded, info["coverage"]
         finished, self._just_finished = self._just_finished, False
-        return {
+        terms = {
             "cleaning": info["coverage"] - cov_prev,
             "residual_liquid": self._in_patient() / REF_VOLUME * self.control_dt,
             "spill": d_spill / REF_VOLUME,
@@ -578,6 +605,24 @@ class CleaningSuctionEnv(MujocoTaskEnv):
             "time": 1.0,
             **self.arm.reward_terms(self._action[:6]),
         }
+        if self.termination is not None:  # v2: a failure (or an unstable step) is charged, finishing is not
+            terms[TERMINATION] = self.termination.term(float(self.data.time), terminated and not finished)
+        return terms
+
+    def reward_term_ranges(self) -> dict[str, tuple[float, float]]:
+        """The range of each reward term (but ``termination``) on a step that does not end the episode: the caps
+        the termination charge is computed from. ``cleaning``, ``finished``, ``tissue_suction``, ``time`` in
+        [0, 1] (the contamination only washes off, so the coverage never drops); ``residual_liquid`` and ``spill``
+        up to the liquid the pump can jet within the horizon, ``max_flow * horizon_s`` (in mL; ``residual_liquid``
+        times ``control_dt``; no step can newly spill more liquid than was jetted, nor suck more back than is
+        spilled); ``tissue_force`` up to ``(hard_tissue_force_limit / tissue_force_limit)^2`` (a larger force
+        terminates); the arm's ``lateral_force`` and ``action_rate``."""
+        jet_ml = self.max_flow * self.horizon_s / REF_VOLUME
+        return {"cleaning": (0.0, 1.0), "residual_liquid": (0.0, jet_ml * self.control_dt),
+                "spill": (-jet_ml, jet_ml),
+                "tissue_force": (0.0, (self.hard_tissue_force_limit / self.tissue_force_limit) ** 2),
+                "tissue_suction": (0.0, 1.0), "finished": (0.0, 1.0), "time": (0.0, 1.0),
+                **self.arm.reward_term_ranges()}
 
     def _unstable_info(self) -> dict:
         return {"success": False}

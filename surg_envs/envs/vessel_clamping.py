@@ -1,4 +1,4 @@
-"""SurgEnvs/VesselClamping-v0/v1: laser-spot visual servoing through a trocar to clamp a vessel (Krupa et al., Sec. 2)."""
+"""SurgEnvs/VesselClamping-v0/v1/v2: laser-spot visual servoing through a trocar to clamp a vessel (Krupa et al., Sec. 2)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from surg_envs.sensors.camera import Camera, _group_mask
 from surg_envs.sensors.laser_features import (PAPER_TARGET, FeatureReading, LaserFeatureTracker, _features, _wrap,
                                               image_features)
 from surg_envs.sensors.laser_spot import LaserSpots
-from surg_envs.tasks.reward_terms import RewardTerms
+from surg_envs.tasks.reward_terms import TERMINATION, RewardTerms, TerminationCharge, termination_weights
 from surg_envs.validation import check_bool, check_choice, check_int, check_number, check_range_pair, check_vector
 
 DEG = math.pi / 180.0
@@ -29,6 +29,7 @@ DEFAULT_REWARD_WEIGHTS = {"features": -0.2, "visibility": -0.5, "lateral_force":
                           "tissue_force": -1.0, "clamp": 2.0, "action_rate": REWARD_WEIGHTS["action_rate"]}
 #: feature error that costs 1 in the ``features`` reward term: (u_c px, v_c px, alpha px, phi rad)
 FEATURE_SCALE = np.array([20.0, 20.0, 10.0, 10.0 * DEG])
+FEATURE_TERM_CAP = 25.0  # each feature's ((s - s*) / scale)^2 is clipped at this in the ``features`` term
 #: camera pose per episode: position drawn uniformly in this box (m, world), looking at a point drawn uniformly in
 #: ``LOOK_BOX`` around the vessel centre; within the insufflated cavity of the abdomen
 CAMERA_POS_RANGE = ((0.085, 0.105), (-0.085, -0.065), (0.245, 0.26))
@@ -110,6 +111,22 @@ class VesselClampingEnv(MujocoTaskEnv):
     ``(|f_tissue| / tissue_force_limit)^2``, the net contact force of the jaws on organ and vessel; ``clamp`` (+2.0):
     1 while the vessel is clamped (see below).
 
+    ``termination`` (-1; only with ``termination_charge=True``, v2): zero except on a step that ends the episode by
+    termination (every termination here is a failure) or on an unstable simulation (counted as a terminating step,
+    :meth:`MujocoTaskEnv._unstable_step`, so that blowing the simulation up never pays either); not on the
+    horizon's truncation. There it is a per-step charge times the control steps left to ``horizon_s``: ending the
+    episode early costs as if every step left had been the worst step a policy that stays inside the limits can
+    have. The per-step charge is ``-sum_i min(w_i lo_i, w_i hi_i)`` over the other terms at their ranges on a
+    non-terminating step (:meth:`reward_term_ranges`), from this env's own weights and limits (so it follows
+    ``reward_weights``, ``force_limit``...): ``features`` <= 25, ``visibility`` <= 1, ``lateral_force`` <=
+    ``(hard_force_limit / force_limit)^2`` = 16, ``tissue_force`` <= ``(tissue_force_hard_limit /
+    tissue_force_limit)^2`` = 25, ``action_rate`` <= 4, ``clamp`` >= 0: with the defaults 0.2 * 25 + 0.5 + 16 + 25 +
+    0.05 * 4 = 46.7 per step (``self.termination.per_step``), up to 46.7 * 15,000 = 7.0e5 for a crash at the start
+    of a 150 s episode. ``termination_charge_steps = N > 0`` charges at most ``N`` of the steps left (0, the
+    default: all of them): for training with a discount gamma, ``N >= 1 / (1 - gamma)`` keeps a crash dearer than
+    the discounted worst continuation (``configs/agents/*.yml`` train v2 with ``N = 200`` at gamma 0.995 and
+    evaluate with 0).
+
     ``info``: ``features``, ``features_true`` (noise-free), ``target``, ``feature_error`` (s* - s, true),
     ``feature_error_px`` (|(u, v) error|), ``alpha_error_px``, ``phi_error_deg``, ``features_converged``,
     ``marker_visible``, ``spot_in_image``, ``spot_occluded``, ``led_occluded``, ``jaw_opening_m``,
@@ -147,7 +164,8 @@ class VesselClampingEnv(MujocoTaskEnv):
     ``models/clamping.py: CLAMP_SOLREF`` instead of MuJoCo's default, which let the jaws sink 1.3 mm into each side
     of the light vessel), ``clamp_opening_range`` ((0, 2) diameters; v1 (0.5, 1.5)), ``clamp_min_squeeze_N`` (0;
     v1 0.5 N), ``tol_uv_px`` (3), ``tol_alpha_px`` (2), ``tol_phi_deg`` (3),
-    ``tissue_force_limit`` (2 N), ``tissue_force_hard_limit`` (10 N), ``reward_weights``, ``privileged``,
+    ``tissue_force_limit`` (2 N), ``tissue_force_hard_limit`` (10 N), ``termination_charge`` (False; v2 True),
+    ``termination_charge_steps`` (0: every step left), ``reward_weights``, ``privileged``,
     ``render_mode``, ``width``/``height`` of ``render()`` (640x480), ``camera`` (``overview``, ``laparoscope`` or
     ``endoscope``).
 
@@ -159,6 +177,10 @@ class VesselClampingEnv(MujocoTaskEnv):
       diameters, >= 0.5 N squeeze per jaw). On v0 the target put the jaw tips 0.5 mm above the axis of the 3 mm
       vessel: closing, the jaws pushed it down through the organ and met above it (opening 0 mm, ~0.01 N of
       grazing contact), which v0's rule counted as clamped while the grazes lasted (issue 12).
+    * v2: v1 with ``termination_charge=True``: a termination (a safety limit) is charged for the steps left to the
+      horizon (the ``termination`` term above). On v1 the per-step rewards are all penalties and a crash ends them,
+      so ending early paid: agents that hit the 20 N lateral limit within seconds scored -900..-3,400 against
+      visual_servo_staged's -1.9e4 over the full horizon (``docs/results/rl/clamping_v1_small_results.md``).
     """
 
     #: the trocar arm's arguments, passed through ``**arm_kwargs`` (documented in ``envs/trocar_arm.py``)
@@ -196,6 +218,8 @@ class VesselClampingEnv(MujocoTaskEnv):
         stiff_clamp_contacts: bool = False,
         clamp_opening_range: tuple[float, float] = (0.0, 2.0),
         clamp_min_squeeze_N: float = 0.0,
+        termination_charge: bool = False,
+        termination_charge_steps: int = 0,
         reward_weights: dict[str, float] | None = None,
         privileged: bool = False,
         width: int = 640,
@@ -263,7 +287,10 @@ class VesselClampingEnv(MujocoTaskEnv):
         self.clamp_min_squeeze = check_number("clamp_min_squeeze_N", clamp_min_squeeze_N, 0.0, scene.JAW_FORCE_MAX)
         self.tracker = LaserFeatureTracker(check_number("pixel_noise_std", pixel_noise_std, 0.0, 50.0),
                                            self.image_width, self.image_height)
-        self.rewards = RewardTerms(DEFAULT_REWARD_WEIGHTS, reward_weights)
+        self.rewards = RewardTerms(termination_weights(DEFAULT_REWARD_WEIGHTS, termination_charge,
+                                                       termination_charge_steps), reward_weights)
+        self.termination = TerminationCharge.for_rewards(self.rewards, self.reward_term_ranges(), self.horizon_s,
+                                                         self.control_dt, termination_charge_steps)
         self.privileged = check_bool("privileged", privileged)
         self._build_layout()
         self.action_space = spaces.Box(-1.0, 1.0, (7,), dtype=np.float32)
@@ -551,12 +578,24 @@ class VesselClampingEnv(MujocoTaskEnv):
         return reason
 
     def _reward_terms(self, info: dict, terminated: bool) -> dict[str, float]:
-        e = np.minimum((info["feature_error"] / FEATURE_SCALE) ** 2, 25.0)
+        e = np.minimum((info["feature_error"] / FEATURE_SCALE) ** 2, FEATURE_TERM_CAP)
         # the means as NumPy's mean takes them (its sum, then one division), without its wrapper's cost
-        return {"features": float(np.add.reduce(e)) / 4.0,
-                "visibility": 1.0 - sum(self._reading.visible.tolist()) / 3.0,
-                "tissue_force": (self._contacts["tissue_force_N"] / self.tissue_force_limit) ** 2,
-                "clamp": 1.0 if self._clamped else 0.0, **self.arm.reward_terms(self._action[:6])}
+        terms = {"features": float(np.add.reduce(e)) / 4.0,
+                 "visibility": 1.0 - sum(self._reading.visible.tolist()) / 3.0,
+                 "tissue_force": (self._contacts["tissue_force_N"] / self.tissue_force_limit) ** 2,
+                 "clamp": 1.0 if self._clamped else 0.0, **self.arm.reward_terms(self._action[:6])}
+        if self.termination is not None:  # v2: every termination is a failure (and so is an unstable step)
+            terms[TERMINATION] = self.termination.term(float(self.data.time), terminated)
+        return terms
+
+    def reward_term_ranges(self) -> dict[str, tuple[float, float]]:
+        """The range of each reward term (but ``termination``) on a step that does not end the episode: the caps
+        the termination charge is computed from (``features`` <= 25, each feature's clipped error; ``visibility``,
+        ``clamp`` <= 1; ``tissue_force`` <= ``(tissue_force_hard_limit / tissue_force_limit)^2``, as a larger force
+        terminates; the arm's ``lateral_force`` and ``action_rate``)."""
+        return {"features": (0.0, FEATURE_TERM_CAP), "visibility": (0.0, 1.0),
+                "tissue_force": (0.0, (self.tissue_force_hard_limit / self.tissue_force_limit) ** 2),
+                "clamp": (0.0, 1.0), **self.arm.reward_term_ranges()}
 
     def _episode_succeeded(self, info: dict, reason: str) -> bool:
         return reason == "horizon" and info["success"]
