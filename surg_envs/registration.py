@@ -59,9 +59,10 @@ _HEART_POLICIES = MappingProxyType({"duindam_sastry": _NONE, "heart_feedback": _
 _HEART_METRICS = ("episode_return", "rms_position_error_mm", "max_position_error_mm", "rms_orientation_error_deg",
                   "episode_length", "survived_fraction", "collided")
 _SUCTION_POLICIES = MappingProxyType({"sweep_and_suction": _NONE, "sweep_no_force": _NONE})
-#: CleaningSuction-v1 and v2 (v1 with the early-termination charge, as VesselClamping-v2)
+#: CleaningSuction-v1 and v2 (v1 with the early-termination charge, as VesselClamping-v2, and the dirt penalty, so
+#: that holding still no longer out-scores the paper's controller)
 _SUCTION_V1 = MappingProxyType({"liquid_model": "thin_film"})
-_SUCTION_V2 = MappingProxyType({**_SUCTION_V1, "termination_charge": True})
+_SUCTION_V2 = MappingProxyType({**_SUCTION_V1, "termination_charge": True, "dirt_penalty": True})
 _SUCTION_METRICS = ("episode_return", "coverage", "residual_liquid", "spill_outside_region", "time_to_finish_s",
                     "max_lateral_force_N", "max_tissue_force_N", "cost")
 #: BeatingHeart-v1: the constructor arguments whose v0 values (the class defaults) v1 replaces

@@ -53,7 +53,9 @@ def test_v2_crash_costs_more_than_holding_still_to_the_horizon(make, env_id):
 @pytest.mark.parametrize("v1, v2", (CLAMPING, SUCTION))
 def test_v1_has_no_charge_and_v2_is_v1_plus_the_charge(make, v1, v2):
     r1, rewards1, terms1, info1, env1 = _episode(make, v1, PUSH)
-    r2, rewards2, terms2, info2, env2 = _episode(make, v2, PUSH)
+    # CleaningSuction-v2 also has the dirt penalty (tested below): switched off here
+    r2, rewards2, terms2, info2, env2 = _episode(make, v2, PUSH, **({"dirt_penalty": False} if v2 == SUCTION[1]
+                                                                     else {}))
     assert env1.unwrapped.termination is None
     assert all("termination" not in t for t in terms1) and "termination" not in info1["reward_weights"]
     assert len(rewards1) == len(rewards2) and info1["termination_reason"] == info2["termination_reason"]
@@ -75,14 +77,14 @@ def test_termination_charge_steps_caps_the_charge(make, env_id):
 def test_per_step_charge_is_the_worst_step_from_the_envs_own_weights_and_limits(make):
     """Clamping: 0.2 * 25 (features) + 0.5 (visibility) + (20 / 5)^2 (lateral) + (10 / 2)^2 (tissue) + 0.05 * 4
     (action rate) = 46.7; suction: 0.05 * 12 (residual, 600 mL x 0.02 s) + 0.2 * 600 (spill) + 25 + 1 + 0.01 + 16 +
-    0.2 = 162.81. It follows the weights and the limits."""
+    0.2 + 0.1 (dirty) = 162.91. It follows the weights and the limits."""
     assert make(V2[0]).unwrapped.termination.per_step == pytest.approx(46.7)
-    assert make(V2[1]).unwrapped.termination.per_step == pytest.approx(162.81)
+    assert make(V2[1]).unwrapped.termination.per_step == pytest.approx(162.91)  # 162.81 + 0.1 of the dirt term
     u = make(V2[0], reward_weights={"features": -0.4, "clamp": 5.0}, hard_force_limit=10.0).unwrapped
     assert u.termination.per_step == pytest.approx(46.7 + 5.0 - 12.0)  # positive weights add nothing
     u = make(V2[0], reward_weights={"clamp": -1.0}).unwrapped  # a term turned into a penalty counts at its cap
     assert u.termination.per_step == pytest.approx(47.7)
-    assert make(V2[1], horizon_s=30.0).unwrapped.termination.per_step == pytest.approx(162.81 - 0.54 - 108.0)
+    assert make(V2[1], horizon_s=30.0).unwrapped.termination.per_step == pytest.approx(162.91 - 0.54 - 108.0)
 
 
 @pytest.mark.parametrize("env_id", V2)
@@ -143,3 +145,25 @@ def test_remaining_steps_is_shared_with_the_heart():
     assert heart_math.remaining_steps is remaining_steps
     assert remaining_steps(1.0, 0.25, 0.01) == 75.0 and remaining_steps(1.0, 2.0, 0.01) == 0.0
     assert math.isclose(float(remaining_steps(150.0, 0.0, 0.01)), 15000.0)
+
+
+def test_suction_v2_charges_the_dirt_left_so_holding_still_no_longer_pays(make):
+    """CleaningSuction-v2's ``dirty`` term (weight -0.1) is ``1 - coverage`` every step: holding still costs 0.11
+    per step (0.01 of ``time``) against v1's 0.01, so over the 300 s horizon -1,650 against the paper controller's
+    ~-600 (v1: holding still -150 out-scored the controller's -456)."""
+    from surg_envs.envs.cleaning_suction import DIRT_WEIGHT
+
+    r1, rewards1, terms1, info1, _ = _episode(make, SUCTION[0], ZERO)
+    r2, rewards2, terms2, info2, env2 = _episode(make, SUCTION[1], ZERO)
+    assert DIRT_WEIGHT == -0.1 and info2["reward_weights"]["dirty"] == DIRT_WEIGHT
+    assert "dirty" not in info1["reward_weights"] and all("dirty" not in t for t in terms1)
+    assert info2["coverage"] == 0.0 and all(t["dirty"] == 1.0 for t in terms2)
+    n = len(rewards2)
+    assert n == len(rewards1) == env2.unwrapped.max_episode_steps
+    assert r2 == pytest.approx(r1 + DIRT_WEIGHT * n, rel=1e-9)
+    assert r2 == pytest.approx(-0.11 * n, rel=1e-3)
+    # the term counts in the per-step charge at its cap; off with dirt_penalty=False; a bad value is named
+    assert env2.unwrapped.termination.per_step == pytest.approx(
+        make(SUCTION[1], dirt_penalty=False, horizon_s=HORIZON_S).unwrapped.termination.per_step + 0.1)
+    with pytest.raises(ValueError, match="dirt_penalty"):
+        make(SUCTION[1], dirt_penalty="yes")

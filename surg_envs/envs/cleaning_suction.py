@@ -29,7 +29,7 @@ from surg_envs.sensors.camera import Camera, upload_assets
 from surg_envs.sensors.laser_features import LaserFeatureTracker
 from surg_envs.sensors.laser_spot import LaserSpots
 from surg_envs.tasks.reward_terms import TERMINATION, RewardTerms, TerminationCharge, termination_weights
-from surg_envs.validation import check_choice, check_int, check_number, check_positive
+from surg_envs.validation import check_bool, check_choice, check_int, check_number, check_positive
 
 OBS_MODES = ("features", "pixels")
 MAX_VERTICES = 8
@@ -56,6 +56,8 @@ LIQUID_MODELS = {"v0": {}, "thin_film": thin_film_constants(saturation_depth=5.5
 DEFAULT_REWARD_WEIGHTS = {"cleaning": 10.0, "residual_liquid": -0.05, "spill": -0.2, "tissue_force": -1.0,
                           "tissue_suction": -1.0, "finished": 10.0, "time": -0.01,
                           "lateral_force": REWARD_WEIGHTS["lateral_force"], "action_rate": REWARD_WEIGHTS["action_rate"]}
+#: weight of the ``dirty`` term (``dirt_penalty=True``, v2): the fraction of the region still dirty, per step
+DIRT_WEIGHT = -0.1
 
 
 class CleaningSuctionEnv(MujocoTaskEnv):
@@ -131,6 +133,12 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     the suction command magnitude while the nozzle touches the tissue; ``finished`` (+10): 1 on the step the task is
     finished; ``time`` (-0.01): 1 per step; the arm's ``lateral_force`` (-1) and ``action_rate`` (-0.05).
 
+    ``dirty`` (-0.1; only with ``dirt_penalty=True``, v2): ``1 - coverage``, the fraction of the region still dirty,
+    every step. Without it the reward ranks holding still first: the zero action pays only the time term (-150
+    over the 300 s horizon) while cleaning leaves liquid in the patient and spill (``sweep_and_suction``: -456 on
+    v1). With it, leaving the region dirty costs up to 0.1 per step (1,500 over the horizon), more than the
+    reference's irrigation costs.
+
     ``termination`` (-1; only with ``termination_charge=True``, v2): zero except on a step that ends the episode by a
     failure (every termination but ``"finished"``) or on an unstable simulation (counted as a terminating step, so
     that blowing the simulation up never pays either); not on ``"finished"`` nor on the horizon's truncation. There
@@ -143,7 +151,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     ``(hard_tissue_force_limit / tissue_force_limit)^2`` = 25; ``tissue_suction``, ``time`` <= 1; the arm's
     ``lateral_force`` <= ``(hard_force_limit / force_limit)^2`` = 16 and ``action_rate`` <= 4; ``cleaning`` and
     ``finished`` >= 0 (the contamination only washes off). With the defaults: 0.05 * 12 + 0.2 * 600 + 25 + 1 +
-    0.01 + 16 + 0.05 * 4 = 162.81 per step (``self.termination.per_step``), up to 2.4e6 for a crash at the start
+    0.01 + 16 + 0.05 * 4 + 0.1 (``dirty``) = 162.91 per step (``self.termination.per_step``), up to 2.4e6 for a crash at the start
     of a 300 s episode. ``termination_charge_steps = N > 0`` charges at most ``N`` of the steps left (0, the
     default: all): for training with a discount gamma, ``N >= 1 / (1 - gamma)`` keeps a crash dearer than the
     discounted worst continuation (``configs/agents/*.yml`` train v2 with ``N = 200`` at gamma 0.995 and evaluate
@@ -175,7 +183,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     the constants of) ``liquid_model`` (``"v0"`` or ``"thin_film"``, see :data:`LIQUID_MODELS`), ``pixel_noise_std`` (0.5 px),
     ``coverage_goal`` (0.9), ``residual_goal`` (0.1), ``tissue_force_limit`` (1 N), ``hard_tissue_force_limit``
     (5 N), ``contact_threshold`` (0.05 N), ``termination_charge`` (False; v2 True), ``termination_charge_steps``
-    (0: every step left), ``reward_weights``, ``render_mode``.
+    (0: every step left), ``dirt_penalty`` (False; v2 True), ``reward_weights``, ``render_mode``.
     ``reset(options=...)`` accepts ``region``, ``organ_pose``, ``depth``, ``stiffness``.
 
     ## Version history
@@ -185,7 +193,8 @@ class CleaningSuctionEnv(MujocoTaskEnv):
       0.2 mm; :data:`LIQUID_MODELS`), so suction is no longer starved by slow inflow.
     * v2: v1 with ``termination_charge=True``: a failure (a safety limit) is charged for the steps left to the
       horizon (the ``termination`` term above). On v1 the per-step rewards are mostly penalties and a crash ends
-      them, so ending early paid (``docs/results/rl/suction_v1_small_results.md``).
+      them, so ending early paid (``docs/results/rl/suction_v1_small_results.md``). And ``dirt_penalty=True`` (the
+      ``dirty`` term above): on v1 holding still out-scored the paper's controller.
     """
 
     #: the trocar arm's arguments, passed through ``**arm_kwargs`` (documented in ``envs/trocar_arm.py``)
@@ -220,6 +229,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         contact_threshold: float = 0.05,
         termination_charge: bool = False,
         termination_charge_steps: int = 0,
+        dirt_penalty: bool = False,
         reward_weights: dict[str, float] | None = None,
         **arm_kwargs,
     ):
@@ -250,8 +260,11 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self.hard_tissue_force_limit = check_number("hard_tissue_force_limit", hard_tissue_force_limit,
                                                     self.tissue_force_limit, 1e4)
         self.contact_threshold = check_number("contact_threshold", contact_threshold, 0.0, self.tissue_force_limit)
-        self.rewards = RewardTerms(termination_weights(DEFAULT_REWARD_WEIGHTS, termination_charge,
-                                                       termination_charge_steps), reward_weights)
+        defaults = dict(DEFAULT_REWARD_WEIGHTS)
+        if check_bool("dirt_penalty", dirt_penalty):
+            defaults["dirty"] = DIRT_WEIGHT
+        self.rewards = RewardTerms(termination_weights(defaults, termination_charge, termination_charge_steps),
+                                   reward_weights)
         self.arm = TrocarArm(self.model, self.data, **arm_kwargs)
         self.termination = TerminationCharge.for_rewards(self.rewards, self.reward_term_ranges(), self.horizon_s,
                                                          self.control_dt, termination_charge_steps)
@@ -605,6 +618,8 @@ class CleaningSuctionEnv(MujocoTaskEnv):
             "time": 1.0,
             **self.arm.reward_terms(self._action[:6]),
         }
+        if "dirty" in self.rewards.weights:  # v2
+            terms["dirty"] = 1.0 - info["coverage"]
         if self.termination is not None:  # v2: a failure (or an unstable step) is charged, finishing is not
             terms[TERMINATION] = self.termination.term(float(self.data.time), terminated and not finished)
         return terms
@@ -622,6 +637,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
                 "spill": (-jet_ml, jet_ml),
                 "tissue_force": (0.0, (self.hard_tissue_force_limit / self.tissue_force_limit) ** 2),
                 "tissue_suction": (0.0, 1.0), "finished": (0.0, 1.0), "time": (0.0, 1.0),
+                **({"dirty": (0.0, 1.0)} if "dirty" in self.rewards.weights else {}),
                 **self.arm.reward_term_ranges()}
 
     def _unstable_info(self) -> dict:
