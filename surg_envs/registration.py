@@ -94,148 +94,121 @@ _CLAMPING_METRICS = ("episode_return", "clamp_success", "feature_error_px", "phi
 
 #: BeatingHeart's vector entry point: native for the synthetic inputs, the SyncVectorEnv fallback with recordings
 HEART_VECTOR = "surg_envs.vector.heart:make_beating_heart_vector_env"
+#: what every version of a task family shares (each row adds its id, description and kwargs)
+_TROCAR_FAMILY = MappingProxyType(dict(
+    entry_point="surg_envs.envs.trocar_teleop:TrocarTeleopEnv",
+    recorder="surg_envs.metrics.trocar:TrocarRecorder",
+    key_metrics=_TROCAR_METRICS,
+    policies=_TROCAR_POLICIES,
+    reference_policy="hybrid_ls",
+    vector_entry_point="surg_envs.vector.trocar:TrocarTeleopVectorEnv",
+))
+_HEART_FAMILY = MappingProxyType(dict(
+    entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
+    recorder="surg_envs.metrics.heart:HeartRecorder",
+    key_metrics=_HEART_METRICS,
+    policies=_HEART_POLICIES,
+    reference_policy="duindam_sastry",
+    vector_entry_point=HEART_VECTOR,
+))
+_SUCTION_FAMILY = MappingProxyType(dict(
+    entry_point="surg_envs.envs.cleaning_suction:CleaningSuctionEnv",
+    recorder="surg_envs.metrics.suction:SuctionRecorder",
+    key_metrics=_SUCTION_METRICS,
+    policies=_SUCTION_POLICIES,
+    reference_policy="sweep_and_suction",
+    vector_entry_point="surg_envs.vector.fallback:CleaningSuctionSyncVectorEnv",
+))
+_CLAMPING_FAMILY = MappingProxyType(dict(
+    entry_point="surg_envs.envs.vessel_clamping:VesselClampingEnv",
+    recorder="surg_envs.metrics.clamping:ClampingRecorder",
+    key_metrics=_CLAMPING_METRICS,
+    policies=_CLAMPING_POLICIES,
+    reference_policy="visual_servo_staged",
+    vector_entry_point="surg_envs.vector.fallback:VesselClampingSyncVectorEnv",
+))
 ENVS: tuple[EnvEntry, ...] = (
     EnvEntry(
         id=f"{NAMESPACE}/TrocarTeleop-v0",
-        entry_point="surg_envs.envs.trocar_teleop:TrocarTeleopEnv",
         description="Follow a surgeon's 4-DOF command through a compliant trocar while keeping the lateral "
                     "trocar force near zero; penetration depth unknown (Krupa et al.).",
         kwargs=MappingProxyType({"port_placement": "legacy", "rigid_closure": False, "closure_limit_m": None,
                                  "payload_compensation": False, "joint_position_noise_std": 0.0,
                                  "joint_velocity_noise_std": 0.0}),
-        recorder="surg_envs.metrics.trocar:TrocarRecorder",
-        key_metrics=_TROCAR_METRICS,
-        policies=_TROCAR_POLICIES,
-        reference_policy="hybrid_ls",
-        vector_entry_point="surg_envs.vector.trocar:TrocarTeleopVectorEnv",
+        **_TROCAR_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/TrocarTeleop-v1",
-        entry_point="surg_envs.envs.trocar_teleop:TrocarTeleopEnv",
         description="TrocarTeleop with the port placed at random relative to the robot base (the depth is truly "
                     "unknown), base-frame tool poses, a rigid trocar closure and a closure-error end.",
-        recorder="surg_envs.metrics.trocar:TrocarRecorder",
-        key_metrics=_TROCAR_METRICS,
-        policies=_TROCAR_POLICIES,
-        reference_policy="hybrid_ls",
-        vector_entry_point="surg_envs.vector.trocar:TrocarTeleopVectorEnv",
+        **_TROCAR_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v0",
-        entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
         description="Hold a tool at a fixed pose relative to a heart surface moving with respiration composed "
                     "with heartbeat in SE(3), with ventilator and ECG phase (Duindam & Sastry).",
-        recorder="surg_envs.metrics.heart:HeartRecorder",
-        key_metrics=_HEART_METRICS,
-        policies=_HEART_POLICIES,
-        reference_policy="duindam_sastry",
-        vector_entry_point=HEART_VECTOR,
+        **_HEART_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/CleaningSuction-v0",
-        entry_point="surg_envs.envs.cleaning_suction:CleaningSuctionEnv",
         description="Irrigate an organ region the surgeon outlines on the endoscope image through a trocar, then "
                     "suck the liquid up (height-field liquid and contamination; Krupa et al., Fig. 1).",
-        recorder="surg_envs.metrics.suction:SuctionRecorder",
-        key_metrics=_SUCTION_METRICS,
-        policies=_SUCTION_POLICIES,
-        reference_policy="sweep_and_suction",
-        vector_entry_point="surg_envs.vector.fallback:CleaningSuctionSyncVectorEnv",
+        **_SUCTION_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/CleaningSuction-v1",
-        entry_point="surg_envs.envs.cleaning_suction:CleaningSuctionEnv",
         description="CleaningSuction with the liquid flowing like a saline film (lubrication-law flow constants, "
                     "a 50 um film held by the tissue), so suction is not starved by slow inflow.",
         kwargs=_SUCTION_V1,
-        recorder="surg_envs.metrics.suction:SuctionRecorder",
-        key_metrics=_SUCTION_METRICS,
-        policies=_SUCTION_POLICIES,
-        reference_policy="sweep_and_suction",
-        vector_entry_point="surg_envs.vector.fallback:CleaningSuctionSyncVectorEnv",
+        **_SUCTION_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v1",
-        entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
         description="BeatingHeart on real inputs: C2 replay of recordings, plane target frame from tracked points, "
                     "Pan-Tompkins ECG beats, cycle-counting motion phases (Duindam & Sastry).",
         kwargs=_HEART_V1,
-        recorder="surg_envs.metrics.heart:HeartRecorder",
-        key_metrics=_HEART_METRICS,
-        policies=_HEART_POLICIES,
-        reference_policy="duindam_sastry",
-        vector_entry_point=HEART_VECTOR,
+        **_HEART_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/VesselClamping-v0",
-        entry_point="surg_envs.envs.vessel_clamping:VesselClampingEnv",
         description="Servo laser-spot image features through a compliant trocar to a vessel's clamping point, "
                     "then close a clip applier on it; features or endoscope pixels (Krupa et al.).",
-        recorder="surg_envs.metrics.clamping:ClampingRecorder",
-        key_metrics=_CLAMPING_METRICS,
-        policies=_CLAMPING_POLICIES,
-        reference_policy="visual_servo_staged",
-        vector_entry_point="surg_envs.vector.fallback:VesselClampingSyncVectorEnv",
+        **_CLAMPING_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/VesselClamping-v1",
-        entry_point="surg_envs.envs.vessel_clamping:VesselClampingEnv",
         description="VesselClamping-v0 with the vessel lying on (colliding with) the organ, the jaws reaching below "
                     "its axis and a clamp that must hold the vessel between the jaws (Krupa et al.).",
         kwargs=_CLAMPING_V1,
-        recorder="surg_envs.metrics.clamping:ClampingRecorder",
-        key_metrics=_CLAMPING_METRICS,
-        policies=_CLAMPING_POLICIES,
-        reference_policy="visual_servo_staged",
-        vector_entry_point="surg_envs.vector.fallback:VesselClampingSyncVectorEnv",
+        **_CLAMPING_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v2",
-        entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
         description="BeatingHeart-v1 with a learnable reward: -log(1 + J) per Eq. 12 term, of order one at the "
                     "reference controllers' operating point (Duindam & Sastry).",
         kwargs=_HEART_V2,
-        recorder="surg_envs.metrics.heart:HeartRecorder",
-        key_metrics=_HEART_METRICS,
-        policies=_HEART_POLICIES,
-        reference_policy="duindam_sastry",
-        vector_entry_point=HEART_VECTOR,
+        **_HEART_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/BeatingHeart-v3",
-        entry_point="surg_envs.envs.beating_heart:BeatingHeartEnv",
         description="BeatingHeart-v2 with phases from motion by causal harmonic regression (the fundamental of the "
                     "cardiac and respiratory bands): cycles counted right, breathing found within ~1.5 breaths.",
         kwargs=_HEART_V3,
-        recorder="surg_envs.metrics.heart:HeartRecorder",
-        key_metrics=_HEART_METRICS,
-        policies=_HEART_POLICIES,
-        reference_policy="duindam_sastry",
-        vector_entry_point=HEART_VECTOR,
+        **_HEART_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/VesselClamping-v2",
-        entry_point="surg_envs.envs.vessel_clamping:VesselClampingEnv",
         description="VesselClamping-v1 with an early-termination charge: a safety-limit end costs the worst step's "
                     "reward for every step left to the horizon, so crashing early never pays (Krupa et al.).",
         kwargs=_CLAMPING_V2,
-        recorder="surg_envs.metrics.clamping:ClampingRecorder",
-        key_metrics=_CLAMPING_METRICS,
-        policies=_CLAMPING_POLICIES,
-        reference_policy="visual_servo_staged",
-        vector_entry_point="surg_envs.vector.fallback:VesselClampingSyncVectorEnv",
+        **_CLAMPING_FAMILY,
     ),
     EnvEntry(
         id=f"{NAMESPACE}/CleaningSuction-v2",
-        entry_point="surg_envs.envs.cleaning_suction:CleaningSuctionEnv",
-        description="CleaningSuction-v1 with an early-termination charge: a safety-limit end costs the worst "
-                    "step's reward for every step left to the horizon, so crashing early never pays.",
+        description="CleaningSuction-v1 with an early-termination charge (a safety-limit end costs the worst "
+                    "step's reward for every step left) and a per-step penalty for the region left dirty.",
         kwargs=_SUCTION_V2,
-        recorder="surg_envs.metrics.suction:SuctionRecorder",
-        key_metrics=_SUCTION_METRICS,
-        policies=_SUCTION_POLICIES,
-        reference_policy="sweep_and_suction",
-        vector_entry_point="surg_envs.vector.fallback:CleaningSuctionSyncVectorEnv",
+        **_SUCTION_FAMILY,
     ),
 )
 _BY_ID = {e.id: e for e in ENVS}
