@@ -125,7 +125,7 @@ _CLAMPING_FAMILY = MappingProxyType(dict(
     key_metrics=_CLAMPING_METRICS,
     policies=_CLAMPING_POLICIES,
     reference_policy="visual_servo_staged",
-    vector_entry_point="surg_envs.vector.fallback:VesselClampingSyncVectorEnv",
+    vector_entry_point="surg_envs.vector.clamping:make_vessel_clamping_vector_env",
 ))
 ENVS: tuple[EnvEntry, ...] = (
     EnvEntry(

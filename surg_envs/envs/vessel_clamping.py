@@ -252,7 +252,7 @@ class VesselClampingEnv(MujocoTaskEnv):
         # the compiled scene: the XML edited with MjSpec (clip applier, markers, organ, vessel)
         self.vessel_on_organ = check_bool("vessel_on_organ", vessel_on_organ)
         self.stiff_clamp_contacts = check_bool("stiff_clamp_contacts", stiff_clamp_contacts)
-        self.model = scene.build_model(organ, self.vessel_shape, self.vessel_on_organ, self.stiff_clamp_contacts)
+        self.model = self._build_scene(organ)
         self.model.opt.timestep = physics_dt
         self.model.vis.global_.offwidth = max(self.width, self.image_width, int(self.model.vis.global_.offwidth))
         self.model.vis.global_.offheight = max(self.height, self.image_height,
@@ -340,6 +340,11 @@ class VesselClampingEnv(MujocoTaskEnv):
             if self.markers_off_image:
                 d["image_off"] = image
             self.observation_space = spaces.Dict(d)
+
+    def _build_scene(self, organ: scene.OrganShape) -> mujoco.MjModel:
+        """Compile the scene (``models/clamping.py: build_model``; the native vector env overrides this to add
+        read-out sensors, which do not act on the dynamics)."""
+        return scene.build_model(organ, self.vessel_shape, self.vessel_on_organ, self.stiff_clamp_contacts)
 
     def _bind(self) -> None:
         self.arm.bind(self.model, self.data)
