@@ -13,8 +13,8 @@ spots and the LED into each env's endoscope (``Camera.project_rows``' arithmetic
 noise, hold and the Eq. 6 features (``LaserFeatureTracker.measure_rows``), the feature error, the clamp test, the
 reward terms (with v2's termination charge), the terminations and ``info``.
 
-Per env, in the physics worker right after its step (MuJoCo calls on its data, as the single env makes them after
-``mj_step``): the two laser beams are ray-cast against the tissue (``mj_ray``, ``LaserSpots``), the lines of sight
+Per env, after the batch's step (MuJoCo calls on each env's data, as the single env makes them after ``mj_step``;
+in the main thread: on the physics threads their many short GIL hand-offs cost more than they gain): the two laser beams are ray-cast against the tissue (``mj_ray``, ``LaserSpots``), the lines of sight
 from the endoscope to the spots and to the LED are cast (``Camera.unoccluded_rows``) and the jaws' contacts with
 the tissue are read (``ClampingPhysics.contacts``: jaw on vessel, squeeze per jaw, net tissue force), with the
 single env's own objects.
@@ -180,7 +180,7 @@ class VesselClampingVectorEnv(NativeVectorEnv):
 
     # ------------------------------------------------------- MuJoCo queries
     def _sense_one(self, i: int, d: mujoco.MjData) -> None:
-        """Env ``i``'s MuJoCo queries right after its step (worker thread): the beams, the lines of sight to the
+        """Env ``i``'s MuJoCo queries on its data after its step: the beams, the lines of sight to the
         spots and the LED, the jaw contacts; the single env's ``LaserSpots``, ``Camera`` and ``ClampingPhysics``
         code on env ``i``'s data."""
         t = self.template
@@ -212,7 +212,7 @@ class VesselClampingVectorEnv(NativeVectorEnv):
         ph.ctrl[np.ix_(idx, arm.act)] = cmd
         ph.ctrl[np.ix_(idx, self._jaw_act)] = closure[:, None]
         self.closure[idx] = closure
-        stable = ph.step(idx, self._sense_one)
+        stable = ph.step(idx)
         bad, good = idx[~stable], idx[stable]
         if len(bad):
             self._unstable_rows(bad, a[~stable], reward, truncated, info)
@@ -221,6 +221,9 @@ class VesselClampingVectorEnv(NativeVectorEnv):
         a = a[stable]
         self.steps[good] += 1
         arm.measure(good, ph.sensordata[good])
+        datas = ph.datas
+        for i in good.tolist():
+            self._sense_one(i, datas[i])
         n = len(good)
         k = self._k_pixel + arm.k_noise
         normals = self._step_noise(good) if k else np.zeros((n, 0))
