@@ -2,9 +2,10 @@
 (Gymnasium's ``SyncVectorEnv``), so ``make_vec(..., vectorization_mode="vector_entry_point")`` works for every id
 with the same autoreset, ``info`` and seeding conventions as the native ones, without their speed.
 
-Used by: SurgEnvs/VesselClamping-v0/v1 and SurgEnvs/CleaningSuction-v0/v1 (their per-step sensing, laser-spot ray casts,
-the endoscope image and the height-field liquid model, is per-env Python and rendering that is not batched yet),
-and SurgEnvs/BeatingHeart-v* with recorded inputs (``heart_recording`` or ``ecg``; the synthetic inputs are native,
+Used by: SurgEnvs/CleaningSuction-v0/v1 (its per-step sensing, the endoscope image and the height-field liquid model, is
+per-env Python and rendering that is not batched yet), SurgEnvs/VesselClamping-v* with ``obs_mode="pixels"`` (the
+endoscope image) or ``spot_dropout_prob > 0`` (the features mode is native, ``surg_envs/vector/clamping.py``), and
+SurgEnvs/BeatingHeart-v* with recorded inputs (``heart_recording`` or ``ecg``; the synthetic inputs are native,
 ``surg_envs/vector/heart.py``). See the README's "Native vector envs" section.
 """
 
@@ -49,7 +50,8 @@ class BeatingHeartSyncVectorEnv(SyncFallbackVectorEnv):
 
 
 class VesselClampingSyncVectorEnv(SyncFallbackVectorEnv):
-    """SurgEnvs/VesselClamping-v0 and -v1: vector entry point (fallback, not native)."""
+    """SurgEnvs/VesselClamping-v*'s vector env for the endoscope pixels and for spot dropout (fallback, not native;
+    ``surg_envs/vector/clamping.py: make_vessel_clamping_vector_env`` picks it)."""
 
     env_entry_point = "surg_envs.envs.vessel_clamping:VesselClampingEnv"
 
