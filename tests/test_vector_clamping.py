@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import surg_envs  # noqa: F401
+import surg_envs  # noqa: F401  (registers the ids)
 from baselines.registry import make_policy
 from surg_envs.vector.clamping import VesselClampingVectorEnv
 from tests.vector_trajectories import single_trajectories, vector_trajectory

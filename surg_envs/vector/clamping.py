@@ -13,11 +13,12 @@ spots and the LED into each env's endoscope (``Camera.project_rows``' arithmetic
 noise, hold and the Eq. 6 features (``LaserFeatureTracker.measure_rows``), the feature error, the clamp test, the
 reward terms (with v2's termination charge), the terminations and ``info``.
 
-Per env, after the batch's step (MuJoCo calls on each env's data, as the single env makes them after ``mj_step``;
-in the main thread: on the physics threads their many short GIL hand-offs cost more than they gain): the two laser beams are ray-cast against the tissue (``mj_ray``, ``LaserSpots``), the lines of sight
-from the endoscope to the spots and to the LED are cast (``Camera.unoccluded_rows``) and the jaws' contacts with
-the tissue are read (``ClampingPhysics.contacts``: jaw on vessel, squeeze per jaw, net tissue force), with the
-single env's own objects.
+Per env, after the batch's step (MuJoCo calls on each env's data, as the single env makes them after ``mj_step``; in
+the main thread, as on the physics threads their many short GIL hand-offs cost more CPU than they save, measured):
+the two laser beams are ray-cast against the tissue (``mj_ray``, ``LaserSpots``), the lines of sight from the
+endoscope to the spots and to the LED are cast (``Camera.unoccluded_rows``) and the jaws' contacts with the tissue
+are read (``ClampingPhysics.contacts``: jaw on vessel, squeeze per jaw, net tissue force), with the single env's own
+objects.
 
 Per-env seeding and noise: env ``i`` draws exactly the single env's numbers: the tracker's 6 pixel normals, then
 the F/T and encoder normals, one stream per step (``vector/base.py: NoiseBlocks``). Resets run the single env's
