@@ -187,3 +187,33 @@ def test_step_errors_and_lifecycle():
     with pytest.raises(ValueError, match="reset options"):
         venv.reset(options={"vessel": 1})
     venv.close()
+
+
+@pytest.mark.parametrize("env_id", ["SurgEnvs/VesselClamping-v1", "SurgEnvs/VesselClamping-v2"])
+def test_unstable_physics_ends_the_episode_as_the_single_env(env_id):
+    """A blow-up (gravity of 1e12 m/s^2 in env 1 from step 3: MuJoCo's acceleration check resets the state): the
+    single env's unstable step (truncated, ``sim_unstable``, the last valid observation, the reward of a terminating
+    step from the last valid state; v2 charged), env 0 untouched."""
+    n = 2
+    actions = _descending_actions(6, n, seed=11)
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+    singles = [gym.make(env_id).unwrapped for _ in range(n)]
+    venv.reset(seed=20)
+    for i, s in enumerate(singles):
+        s.reset(seed=20 + i)
+    for k, a in enumerate(actions):
+        if k == 3:
+            venv.unwrapped.physics.models[1].opt.gravity[2] = -1e12
+            singles[1].model.opt.gravity[2] = -1e12
+        obs, r, te, tr, info = venv.step(a)
+        for i, s in enumerate(singles):
+            o_s, r_s, te_s, tr_s, info_s = s.step(a[i])
+            np.testing.assert_array_equal(obs[i], o_s)
+            assert abs(r[i] - r_s) <= 1e-9 * max(1.0, abs(r_s))
+            assert (te[i], tr[i], info["sim_unstable"][i]) == (te_s, tr_s, info_s["sim_unstable"])
+            assert info["termination_reason"][i] == info_s["termination_reason"]
+            assert info["unstable_reason"][i] == info_s["unstable_reason"]
+        if k == 3:
+            assert tr[1] and info["sim_unstable"][1] and not info["sim_unstable"][0]
+            break
+    venv.close()

@@ -388,7 +388,7 @@ class VesselClampingVectorEnv(NativeVectorEnv):
             info["reward_terms"][key][rows] = np.where(ok, v, 0.0)
         info["sim_unstable"][rows] = True
         info["termination_reason"][rows] = "sim_unstable"
-        info["unstable_reason"][rows] = "MuJoCo warning (state reset by MuJoCo's instability check)"
+        info["unstable_reason"][rows] = ["MuJoCo warning: " + self.physics.warning_text(i) for i in rows.tolist()]
         info["n_clipped_actions"][rows] = self.n_clipped[rows]
         info["is_success"][rows] = False
         info["success"][rows] = False

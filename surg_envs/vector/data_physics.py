@@ -116,6 +116,13 @@ class DataPhysics:
             list(self._pool.map(run, [range(j, n, t) for j in range(t)]))
         return stable
 
+    def warning_text(self, i: int) -> str:
+        """The MuJoCo warnings env ``i``'s data has counted (``MujocoTaskEnv._warning_text``'s wording)."""
+        d = self.datas[i]
+        names = [name[7:] for name, w in mujoco.mjtWarning.__members__.items() if name != "mjNWARNING"
+                 and d.warning[int(w)].number > 0]
+        return ", ".join(names) or "non-finite activation"
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown()
