@@ -34,3 +34,28 @@ def test_bench_quick_mode_writes_json_and_markdown(tmp_path, capsys):
 def test_bench_rejects_unknown_env(capsys):
     assert main(["bench", "--quick", "--envs", "SurgEnvs/Nope-v0"]) == 2
     assert "unknown env" in capsys.readouterr().err
+
+
+def test_native_vector_overhead_is_against_the_rollout_of_the_same_models():
+    """An env stepped on one MjData per env (VesselClamping) is still compared with ``mujoco.rollout``: the
+    reference holds the env's own per-env models and states, and advancing it leaves the env's data alone."""
+    import gymnasium as gym
+    import numpy as np
+
+    from surg_envs.app.bench import rollout_reference
+    from surg_envs.vector.batch_physics import BatchPhysics
+
+    venv = gym.make_vec("SurgEnvs/VesselClamping-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    venv.reset(seed=3)
+    ph = venv.physics
+    ref = rollout_reference(ph)
+    assert isinstance(ref, BatchPhysics) and ref.models is ph.models and ref.nthread == ph.nthread
+    np.testing.assert_array_equal(ref.state, ph.state)
+    before = ph.state.copy()
+    assert ref.step().all()
+    assert (ref.state[:, 0] > before[:, 0]).all() and np.array_equal(ph.state, before)
+    ref.close()
+    venv.close()
+    trocar = gym.make_vec("SurgEnvs/TrocarTeleop-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    assert rollout_reference(trocar.physics) is None  # its own core is the rollout
+    trocar.close()

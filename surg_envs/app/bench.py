@@ -145,12 +145,30 @@ def vector_rate(env_id: str, workers: int, kind: str, n: int) -> float:
 NATIVE_NS = (1, 8, 64, 256)
 
 
+def rollout_reference(ph):
+    """The raw batched physics to compare a native vector env with: its own ``mujoco.rollout`` core, or, for an env
+    stepped on one ``MjData`` per env (``vector/data_physics.py: DataPhysics``, VesselClamping), a ``BatchPhysics``
+    (``mujoco.rollout``, the same threads and substeps) over the same per-env models, states and controls. None when
+    the env's physics is the rollout core itself."""
+    from surg_envs.vector.batch_physics import BatchPhysics
+
+    if isinstance(ph, BatchPhysics):
+        return None
+    ref = BatchPhysics(ph.models[0], ph.num_envs, ph.n_substeps, ph.nthread)
+    ref.models = ph.models
+    for i, d in enumerate(ph.datas):
+        ref.load(i, d)
+    return ref
+
+
 def native_vector_rates(env_id: str, steps: int, ns=NATIVE_NS) -> dict | None:
     """For each N: aggregate steps/s of the env's native vector env and of its raw batched physics (the same
     per-env models and inputs stepped by the same ``mujoco.rollout`` pool, threads and substeps, no Python),
     measured in alternating blocks in this run; ``overhead`` is their ratio (limit 1.0). Two workloads: random
     actions (``steps_per_s``; autoresets included, for the heart every ~25 steps as the tool crashes or runs
-    away) and zero actions (``zero_action``: the episodes run to the horizon, the steady step cost).
+    away) and zero actions (``zero_action``: the episodes run to the horizon, the steady step cost). For an env
+    whose own physics is not the rollout (:func:`rollout_reference`) the rollout is still the reference, and its own
+    physics is timed too (``own_physics_steps_per_s``, ``overhead_vs_own_physics``).
     None for an id without a vector entry point, ``{"native": False}`` for a fallback."""
     from surg_envs.registration import entry
 
@@ -169,25 +187,35 @@ def native_vector_rates(env_id: str, steps: int, ns=NATIVE_NS) -> dict | None:
             venv.action_space.seed(0)
             acts = [venv.action_space.sample() * (workload == "random") for _ in range(8)]
             ph = venv.physics
+            ref = rollout_reference(ph)
             iters = max(10, steps // n)
             blocks = 5
             per = max(2, iters // blocks)
             for i in range(3):
                 venv.step(acts[i])
-            t_env = t_raw = 0.0
+            t_env = t_raw = t_own = 0.0
             for _ in range(blocks):
                 t0 = time.perf_counter()
                 for i in range(per):
                     venv.step(acts[i % 8])
                 t1 = time.perf_counter()
                 for _ in range(per):
-                    ph.step()
+                    (ref or ph).step()
+                t2 = time.perf_counter()
+                if ref is not None:
+                    for _ in range(per):
+                        ph.step()
                 t_env += t1 - t0
-                t_raw += time.perf_counter() - t1
+                t_raw += t2 - t1
+                t_own += time.perf_counter() - t2
             env_rate, raw = blocks * per * n / t_env, blocks * per * n / t_raw
             key = "" if workload == "random" else "zero_action_"
             row.update({f"{key}steps_per_s": env_rate, f"{key}raw_batched_physics_steps_per_s": raw,
                         f"{key}overhead": raw / env_rate})
+            if ref is not None:  # the env's own per-env-MjData physics, for the record
+                own = blocks * per * n / t_own
+                row.update({f"{key}own_physics_steps_per_s": own, f"{key}overhead_vs_own_physics": own / env_rate})
+                ref.close()
             row["threads"] = ph.nthread
             venv.close()
         out[str(n)] = row
@@ -439,7 +467,8 @@ def run(quick: bool = False, envs: list[str] | None = None, progress: bool = Tru
             vec[kind] = {str(w): vector_rate(env_id, w, kind, n if not quick else 100) for w in (1, 2, 4)}
         r["vector_steps_per_s"] = vec
         log(f"{env_id}: vectorised steps/s by worker count: {readable(vec)}")
-        r["native_vector"] = native_vector_rates(env_id, 2000 if quick else 20000)
+        r["native_vector"] = native_vector_rates(env_id, 400 if quick else 20000,
+                                                    ns=(1, 8) if quick else NATIVE_NS)
         log(f"{env_id}: native vector env: {readable(r['native_vector'])}")
         if "rgb_array" in u.metadata.get("render_modes", []):
             r["render_fps"] = {f"{w}x{h}": _repeat(lambda w=w, h=h: render_fps(env_id, w, h, 20 if quick else 200),
