@@ -15,49 +15,23 @@ into the batch arrays. Resets are rare (one per episode), steps are not.
 
 from __future__ import annotations
 
-from importlib import resources
-
 import mujoco
 import numpy as np
 from gymnasium.vector.utils import batch_space
 
 from surg_envs.envs import trocar_math as tm
-from surg_envs.envs.mujoco_env import load_model
-from surg_envs.envs.trocar_arm import DEPTH_END, SINGULAR_FRACTION
 from surg_envs.envs.trocar_teleop import TrocarTeleopEnv
-from surg_envs.models.trocar import ARM_JOINTS
 from surg_envs.tasks.surgeon_commands import command_values
 from surg_envs.vector.base import NativeVectorEnv, parse_vector_args
-from surg_envs.vector.batch_physics import BatchPhysics, add_readout_sensors, readout_name, sensor_slice
-
-#: model fields an episode's reset changes (wall stiffness and damping, trocar friction, robot base position)
-EPISODE_MODEL_FIELDS = ("body_pos", "jnt_stiffness", "dof_damping", "dof_frictionloss")
-_SITE_READOUTS = [("site", "tool_tip", k) for k in ("pos", "xaxis", "yaxis", "zaxis", "linvel", "angvel")] + \
-    [("site", "incision", "pos")] + [("site", "ft_site", k) for k in ("pos", "xaxis", "yaxis", "zaxis")] + \
-    [("body", "instrument", "com")]
-
-
-def _frame_columns(axes: list[slice]) -> np.ndarray:
-    """``(3, 3)`` sensordata columns of a frame's rotation matrix from its x, y, z axis readouts (entry ``[i, c]``:
-    component ``i`` of axis ``c``)."""
-    return np.stack([np.arange(sl.start, sl.stop) for sl in axes], axis=1)
-
-
-def _arm_bodies(model: mujoco.MjModel) -> list[str]:
-    return [model.body(model.joint(j).bodyid[0]).name for j in ARM_JOINTS]
+from surg_envs.vector.batch_arm import EPISODE_MODEL_FIELDS, BatchArm, compile_with_arm_readouts
+from surg_envs.vector.batch_physics import BatchPhysics
 
 
 class _TemplateTrocarTeleop(TrocarTeleopEnv):
     """The single env, compiled with the read-out sensors the batch needs (they do not act on the dynamics)."""
 
     def _load_model(self, xml_name: str) -> mujoco.MjModel:
-        bodies = _arm_bodies(load_model(xml_name))
-        path = resources.files("surg_envs.models") / "assets" / xml_name
-        with resources.as_file(path) as p:
-            spec = mujoco.MjSpec.from_file(str(p))
-        add_readout_sensors(spec, _SITE_READOUTS + [("xbody", b, k) for b in bodies
-                                                    for k in ("pos", "xaxis", "yaxis", "zaxis")])
-        return spec.compile()
+        return compile_with_arm_readouts(xml_name)
 
 
 class TrocarTeleopVectorEnv(NativeVectorEnv):
@@ -87,47 +61,16 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         self.observation_space = batch_space(t.observation_space, self.num_envs)
         self.action_space = batch_space(t.action_space, self.num_envs)
         self.physics = BatchPhysics(t.model, self.num_envs, t.n_substeps, nthread)
-        m = t.model
         n = self.num_envs
-        self._sl = {name: sensor_slice(m, readout_name(o, k)) for _, o, k in _SITE_READOUTS
-                    for name in [f"{o}_{k}"]}
-        self._sl["ft_force"] = sensor_slice(m, "ft_force")
-        self._sl["ft_torque"] = sensor_slice(m, "ft_torque")
-        bodies = _arm_bodies(m)
-        self._body_sl = [[sensor_slice(m, readout_name(b, k)) for k in ("pos", "xaxis", "yaxis", "zaxis")]
-                         for b in bodies]
-        jids = [m.joint(j).id for j in ARM_JOINTS]
-        self._jnt_pos = m.jnt_pos[jids].copy()  # (6, 3) in the body frames
-        self._jnt_axis = m.jnt_axis[jids].copy()
-        # sensordata columns of the frames read each step: rotation (x, y, z axes as columns) and position, one gather
-        s = self._sl
-        self._rot_cols = _frame_columns([s["tool_tip_xaxis"], s["tool_tip_yaxis"], s["tool_tip_zaxis"]])
-        self._ft_rot_cols = _frame_columns([s["ft_site_xaxis"], s["ft_site_yaxis"], s["ft_site_zaxis"]])
-        self._body_rot_cols = np.stack([_frame_columns(b[1:]) for b in self._body_sl])  # (6, 3, 3)
-        self._body_pos_cols = np.stack([np.arange(b[0].start, b[0].stop) for b in self._body_sl])  # (6, 3)
-        p = arm.physics
-        self._arm_qadr, self._arm_dadr = p.arm_qadr, p.arm_dadr
-        self._wall_qadr, self._depth_qadr = p.wall_qadr, p.depth_qadr
-        self._limit = p.joint_velocity_limit
-        self._min_det = SINGULAR_FRACTION * arm._home_det
-        self._k_noise = tm.noise_size(arm.ft_sensor._noisy, arm.joint_position_noise_std,
-                                      arm.joint_velocity_noise_std)
+        self.arm = BatchArm(arm, t.model, n)
+        self._k_noise = self.arm.k_noise
         self._init_noise(self._k_noise)
-        self._tip_world = arm.port_placement == "legacy"
+        self._linvel, self._angvel = self.arm.sensor("tool_tip_linvel"), self.arm.sensor("tool_tip_angvel")
         # per-env episode arrays
-        self.base_position = np.tile(arm.base_position, (n, 1))
-        self.ft_bias = np.zeros((n, 6))
         self._freq, self._phase, self._weight = np.zeros((n, 4, 3)), np.zeros((n, 4, 3)), np.zeros((n, 4, 3))
-        self.stiffness = np.zeros(n)
-        self.true_ft = np.zeros((n, 6))
-        self.lateral = np.zeros(n)
-        self.jacobian = np.tile(np.eye(6), (n, 1, 1))
-        self.abs_det = np.ones(n)
-        self.closure = np.zeros(n)
         self.achieved = np.zeros((n, 4))
         self.w_star = np.zeros((n, 4))
         self.w_active = np.zeros((n, 4))
-        self.prev_action = np.zeros((n, 6))
         self.success = np.ones(n, dtype=bool)
         self.n_clipped = np.zeros(n, dtype=np.int64)
         self._weights = t.rewards.weights
@@ -144,15 +87,11 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         for f in EPISODE_MODEL_FIELDS:
             getattr(mi, f)[:] = getattr(t.model, f)
         ph.load(i, t.data)
-        arm = t.arm
-        self.base_position[i] = arm.base_position
-        self.ft_bias[i] = arm.ft_sensor._episode_bias
+        self.arm.load_row(i, t.arm)
         c = t.command
         self._freq[i], self._phase[i], self._weight[i] = c._freq, c._phase, c._weight
-        self.stiffness[i] = arm.physics.stiffness
         self.w_star[i] = t._w_star
         self.w_active[i] = t._w_active
-        self.prev_action[i] = 0.0
         self.success[i] = True
         self.n_clipped[i] = 0
         self._measure(np.array([i]))
@@ -160,53 +99,28 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         self._store_info(i, info)
 
     def _measure(self, idx: np.ndarray) -> None:
-        """Read the last substep's sensors of envs ``idx``: the tared wrench, ``J_N``, the tip twist, the closure."""
+        """Read the last substep's sensors of envs ``idx``: the arm's (:meth:`BatchArm.measure`) and the tip twist."""
         sd = self.physics.sensordata[idx]
-        s = self._sl
-        tip = sd[:, s["tool_tip_pos"]]
-        rot = sd[:, self._rot_cols]
-        wrench = -np.concatenate([sd[:, s["ft_force"]], sd[:, s["ft_torque"]]], axis=1)
-        arm = self.template.arm
-        if arm.ft_gravity_compensation:
-            ft_rot = sd[:, self._ft_rot_cols]
-            tm.compensate_tool_weight(wrench, ft_rot, arm.tool_weight, sd[:, s["instrument_com"]],
-                                      sd[:, s["ft_site_pos"]])
-        self.true_ft[idx] = wrench
-        self.lateral[idx] = tm.lateral_force(wrench)
-        brot = sd[:, self._body_rot_cols]  # (N, 6, 3, 3): each arm body's frame
-        anchors = sd[:, self._body_pos_cols] + (brot @ self._jnt_pos[:, :, None])[..., 0]
-        axes = (brot @ self._jnt_axis[:, :, None])[..., 0]
-        jac = tm.natural_jacobian(tip, rot, anchors, axes)
-        self.jacobian[idx] = jac
-        self.abs_det[idx] = np.abs(np.linalg.det(jac))
-        self.achieved[idx, 0] = sd[:, s["tool_tip_linvel"]][:, 2]
-        self.achieved[idx, 1:] = sd[:, s["tool_tip_angvel"]]
-        self.closure[idx] = tm.closure_error(sd[:, s["incision_pos"]], tip, rot[:, :, 2])
-        self._tip = (tip, rot)
+        self.arm.measure(idx, sd)
+        self.achieved[idx, 0] = sd[:, self._linvel][:, 2]
+        self.achieved[idx, 1:] = sd[:, self._angvel]
 
     def _observe(self, idx: np.ndarray) -> np.ndarray:
         """Fresh observations of envs ``idx`` (float32, clipped to the space), drawing their noise."""
         t = self.template
-        arm = t.arm
         lay = t.layout
         sl = lay.slices
         n = len(idx)
         k = self._k_noise
         normals = self._step_noise(idx) if k else np.zeros((n, 0))
         obs = np.empty((n, lay.size), dtype=np.float32)
-        s = arm.ft_sensor
-        tm.write_ft_reading(obs, sl, self.true_ft[idx], self.ft_bias[idx], s._std, s._noisy, normals[:, :6])
+        arm = self.arm
+        arm.write_sensor(obs, sl, idx, normals)
         obs[:, sl["command"]] = self.w_star[idx]
-        tip, rot = self._tip
         st = self.physics.state[idx]
-        q = st[:, 1 + self._arm_qadr]
-        qdot = st[:, 1 + self.physics.nq + self._arm_dadr]
-        tip_pos = tip if self._tip_world else tip - self.base_position[idx]
-        tm.write_kinematic_blocks(obs, sl, q, qdot, arm.joint_position_noise_std, arm.joint_velocity_noise_std,
-                                  tip_pos, tm.mat2quat(rot.reshape(n, 9)), normals[:, 6 if s._noisy else 0:])
+        arm.write_kinematics(obs, sl, idx, st, normals)
         if t.privileged:
-            obs[:, sl["true_depth"]] = st[:, 1 + self._depth_qadr][:, None]
-            obs[:, sl["true_stiffness"]] = self.stiffness[idx][:, None]
+            arm.write_privileged(obs, sl, idx, st)
         np.clip(obs, lay.low, lay.high, out=obs)
         return obs
 
@@ -216,18 +130,9 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         self.n_clipped[idx] += (clipped != a).any(axis=1)
         a = clipped
         t = self.template
-        arm = t.arm
         ph = self.physics
-        if arm.action_mode == "tip_twist":
-            twist = a * arm.twist_scale
-            try:
-                qdot = tm.solve_tip_twist(self.jacobian[idx], twist)
-            except np.linalg.LinAlgError:  # an exactly singular J_N (the episode ends there anyway)
-                qdot = (np.linalg.pinv(self.jacobian[idx]) @ twist[:, :, None])[:, :, 0]
-        else:
-            qdot = a * self._limit
-        cmd, saturated = tm.saturate_joint_velocity(qdot, self._limit)
-        ph.ctrl[np.ix_(idx, arm.physics.arm_act)] = cmd
+        cmd, saturated = self.arm.joint_command(a, idx)
+        ph.ctrl[np.ix_(idx, self.arm.act)] = cmd
         self.w_active[idx] = self.w_star[idx]
         stable = ph.step(idx)
         bad = idx[~stable]
@@ -238,20 +143,16 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
             return
         a = a[stable]
         self._measure(good)
-        cost = tm.safety_cost(self.lateral[good], arm.force_limit)
+        cost = self.arm.cost(good)
         self.success[good] &= cost == 0.0
         time = ph.time[good]
         self.w_star[good] = command_values(t.command.profile, t.command.amplitude, t.command.period, time,
                                            self._freq[good], self._phase[good], self._weight[good])
         self._obs[good] = self._observe(good)
         st = ph.state[good]
-        depth = st[:, 1 + self._depth_qadr]
-        q = st[:, 1 + self._arm_qadr]
-        code = tm.termination_codes(self.closure[good], arm.closure_limit, self.lateral[good], arm.hard_force_limit,
-                                    q, arm._q_low, arm._q_high, depth, DEPTH_END, self.abs_det[good], self._min_det)
+        code = self.arm.termination_codes(good, st)
         term = code > 0
-        lat, rate = tm.arm_reward_terms(self.lateral[good], arm.force_limit, a, self.prev_action[good])
-        self.prev_action[good] = a
+        lat, rate = self.arm.reward_terms(good, a)
         terms = {"alive": np.ones(len(good)), "tracking": tm.tracking_term(self.achieved[good], self.w_active[good],
                                                                          t._inv_tracking_scale),
                  "lateral_force": lat, "action_rate": rate}
@@ -262,13 +163,7 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         terminated[good] = term
         truncated[good] = horizon
         # info rows
-        info["lateral_force_N"][good] = self.lateral[good]
-        info["lateral_force_vec_N"][good] = self.true_ft[good, :2]
-        info["true_depth_m"][good] = depth
-        info["wall_stiffness_N_m"][good] = self.stiffness[good]
-        info["incision_displacement_m"][good] = st[:, 1 + self._wall_qadr]
-        info["closure_error_m"][good] = self.closure[good]
-        info["joint_velocity_saturated"][good] = saturated[stable]
+        self.arm.write_info(info, good, st, saturated[stable])
         info["command"][good] = self.w_star[good]
         info["achieved_command"][good] = self.achieved[good]
         info["executed_command"][good] = self.w_active[good]
