@@ -117,7 +117,7 @@ _SUCTION_FAMILY = MappingProxyType(dict(
     key_metrics=_SUCTION_METRICS,
     policies=_SUCTION_POLICIES,
     reference_policy="sweep_and_suction",
-    vector_entry_point="surg_envs.vector.fallback:CleaningSuctionSyncVectorEnv",
+    vector_entry_point="surg_envs.vector.suction:make_cleaning_suction_vector_env",
 ))
 _CLAMPING_FAMILY = MappingProxyType(dict(
     entry_point="surg_envs.envs.vessel_clamping:VesselClampingEnv",

@@ -239,7 +239,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
             raise ValueError(f"width must be in [{math.ceil(MIN_ASPECT * self.height)}, 4096] px at height "
                              f"{self.height} (at least {MIN_ASPECT:g} x height), got {width!r}")
         # the scene with the cannula tip (MjSpec), replacing the plain scene the base class compiled
-        self.model = build_model(physics_dt)
+        self.model = self._build_model(physics_dt)
         self.obs_width = check_int("obs_width", obs_width, 16, 640)
         self.obs_height = check_int("obs_height", obs_height, 16, 480)
         self.model.vis.global_.offwidth = max(self.width, self.obs_width, 640)
@@ -306,6 +306,10 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self._uploaded: dict[str, int] = {}  # renderer -> the organ version it shows
         self._pump = 0.0
         self._init_episode_state()
+
+    def _build_model(self, physics_dt: float) -> mujoco.MjModel:
+        """The scene with the cannula (``models/suction.py: build_model``); a subclass may add read-out sensors."""
+        return build_model(physics_dt)
 
     # ------------------------------------------------------------ validation
     def _check_region(self, region, name: str) -> np.ndarray:

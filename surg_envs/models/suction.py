@@ -39,6 +39,11 @@ def _asset_path(name: str):
 def build_model(physics_dt: float) -> mujoco.MjModel:
     """Compile the scene: ``cleaning_suction.xml`` without the ellipsoid liver and the grasper jaws, with the cannula
     body attached to ``tool_tip`` (its names prefixed ``cannula_``: body ``cannula_tip``, geom ``cannula_nozzle``...)."""
+    return build_spec(physics_dt).compile()
+
+
+def build_spec(physics_dt: float) -> mujoco.MjSpec:
+    """The uncompiled ``MjSpec`` of :func:`build_model` (a caller may add sensors before compiling)."""
     with resources.as_file(_asset_path(SCENE_XML)) as scene, resources.as_file(_asset_path(CANNULA_XML)) as part:
         spec = mujoco.MjSpec.from_file(str(scene))
         tool = mujoco.MjSpec.from_file(str(part))
@@ -47,7 +52,7 @@ def build_model(physics_dt: float) -> mujoco.MjModel:
     frame = spec.body("tool_tip").add_frame()
     frame.attach_body(tool.body("tip"), "cannula_", "")
     spec.option.timestep = physics_dt
-    return spec.compile()
+    return spec
 
 
 @dataclass(frozen=True)
