@@ -9,6 +9,13 @@ The step, batched over the envs:
   (nozzle, lasers, LED) and a MuJoCo ``contact`` sensor (``reduce="netforce"``) between the nozzle and the organ,
   whose net force is the single env's ``SuctionPhysics.tissue_force`` (the sum of ``mj_contactForce`` over the
   nozzle-organ contacts, rotated to the world) without reconstructing the contacts;
+* the solver warm start of the envs whose nozzle may touch the organ in the next step: ``mujoco.rollout`` returns
+  none, and its finite-difference estimate (``batch_physics``) is off by ~``|qacc|`` with the ``implicitfast``
+  integrator; the weld's solution does not care to ~1e-13, a contact's does (the nozzle's force drifted by 1e-4 N
+  in three steps). For those envs the last substep's ``qacc``, which is the single env's ``qacc_warmstart``, is
+  recomputed by one ``mj_forward`` from the state before that substep (``pre_last``/``last_ctrl``; it converges
+  to the single env's to ~1e-16). A NumPy bound (nozzle height above the organ's top, plus travel) clears the
+  other envs;
 * the ray casts: the nozzle's jet and the two laser beams (``mj_ray`` against the organ's geom group) and the
   camera's lines of sight to the spots and the LED. The organ is static and the camera fixed, so one scratch
   ``MjData`` (the template's, after its forward) serves every env with its own ``MjModel`` (its episode's height
@@ -46,7 +53,7 @@ from surg_envs.physiology.liquid_batch import LiquidBatch
 from surg_envs.tasks.reward_terms import TERMINATION, remaining_steps
 from surg_envs.vector.base import NativeVectorEnv, parse_vector_args
 from surg_envs.vector.batch_arm import EPISODE_MODEL_FIELDS, BatchArm, arm_readouts
-from surg_envs.vector.batch_physics import BatchPhysics, add_readout_sensors, readout_name, sensor_slice
+from surg_envs.vector.batch_physics import FULL, BatchPhysics, add_readout_sensors, readout_name, sensor_slice
 
 #: the cannula's sites read each step: the jet and the two beams (origin and +z axis), the LED (position)
 EMITTERS = ("cannula_nozzle", "cannula_laser_1", "cannula_laser_2")
@@ -56,6 +63,9 @@ _CONTACT_FOUND, _CONTACT_FORCE = 1, 2  # mjtConDataField bits
 _REDUCE_NETFORCE = 3
 MAX_RANGE = 1.0  # m: LaserSpots' default beam range (the single env's jet and beams)
 OCCLUSION_TOLERANCE = 1e-3  # m: LaserSpots' and Camera.unoccluded's default
+#: m: an env whose nozzle site is within this (plus twice its travel in a control step) above its organ's highest
+#: point gets its solver warm start recomputed exactly (the nozzle sphere reaches 5 mm below the site)
+CONTACT_PAD = 0.02
 
 
 def _readouts() -> list[tuple[str, str, str]]:
@@ -122,6 +132,10 @@ class CleaningSuctionVectorEnv(NativeVectorEnv):
         # the scratch data the rays are cast in: the organ's (static) pose and the fixed camera
         self._ray_data = mujoco.MjData(m)
         mujoco.mj_forward(m, self._ray_data)
+        self._warm_data = mujoco.MjData(m)
+        self._tip_linvel = self.arm.sensor("tool_tip_linvel")
+        self._tip_angvel = self.arm.sensor("tool_tip_angvel")
+        self.organ_top = np.full(n, np.inf)
         self._mask = np.zeros(6, dtype=np.uint8)
         self._mask[ORGAN_GROUP] = 1
         self._gid = np.zeros(1, dtype=np.int32)
@@ -174,6 +188,7 @@ class CleaningSuctionVectorEnv(NativeVectorEnv):
         self.arm.load_row(i, t.arm)
         self.arm.measure(np.array([i]), ph.sensordata[[i]])
         self.liquid.load(i, t.liquid)
+        self.organ_top[i] = float(t.liquid.z.max())
         self.region_mask[i] = t._region_mask
         self.cell_block[i] = t._cell_block
         self.n_region_block[i] = t._n_region_block
@@ -356,6 +371,7 @@ class CleaningSuctionVectorEnv(NativeVectorEnv):
             return
         a, saturated = a[stable], saturated[stable]
         self.steps[good] += 1
+        self._exact_warmstart(good)
         arm.measure(good, ph.sensordata[good])
         self._measure(good)
         self._step_liquid(good)
@@ -447,6 +463,24 @@ class CleaningSuctionVectorEnv(NativeVectorEnv):
         info["unstable_reason"][good] = ""
         info["n_clipped_actions"][good] = self.n_clipped[good]
         info["is_success"][good] = False  # CleaningSuction counts no truncated episode as a success
+
+    def _exact_warmstart(self, idx: np.ndarray) -> None:
+        """Recompute the solver warm start of the envs ``idx`` whose nozzle may touch the organ in the next control
+        step: the last substep's ``qacc`` by ``mj_forward`` from the state before it (module docstring)."""
+        ph = self.physics
+        sd = ph.sensordata[idx]
+        v, w = sd[:, self._tip_linvel], sd[:, self._tip_angvel]
+        travel = 2.0 * (np.sqrt((v * v).sum(axis=1)) + 0.05 * np.sqrt((w * w).sum(axis=1))) * self.template.control_dt
+        z = sd[:, self._emit[0][0]][:, 2]
+        near = idx[z - self.organ_top[idx] < CONTACT_PAD + travel]
+        d = self._warm_data
+        for i in near.tolist():
+            mi = ph.models[i]
+            mujoco.mj_setState(mi, d, ph.pre_last[i], FULL)
+            mujoco.mj_setState(mi, d, ph.last_ctrl[i], ph.control_spec)
+            d.qacc_warmstart[:] = ph.warmstart[i]
+            mujoco.mj_forward(mi, d)
+            ph.warmstart[i] = d.qacc
 
     def _termination_term(self, time: np.ndarray, charged: np.ndarray) -> np.ndarray:
         """``TerminationCharge.term`` over the batch."""
