@@ -7,15 +7,17 @@ and its own terrain (the organ drawn per episode), state and counters. The state
 accounting counters ``(N,)`` each (``liquid_in``, ``liquid_sucked``, ...).
 
 :meth:`LiquidBatch.step` advances the rows ``idx`` by one step of the single layer's model (``surface_liquid``
-module doc: 1. jet deposit and the removal law ``c *= exp(-k_r q dt / q_ref)``, 2. the flow sub-steps of
-:mod:`~surg_envs.physiology.liquid_kernel`, 3. suction from the disk under the tip) in one compiled call that loops
-over the envs (Numba, ``nogil``; with ``nthread > 1`` the rows are split into that many contiguous chunks run on a
-thread pool, each row's numbers independent of the split). The arithmetic is the single layer's operation for operation (its Gaussian
-footprint, NumPy's pairwise summation order for every sum the step feeds back into the state or the counters,
-the same flow kernel), so a batch row equals the single layer stepped with the same inputs bit for bit where
-Numba's ``exp`` is NumPy's (``tests/test_liquid_batch.py`` checks it, else to 1e-12). A row is loaded from a
-single layer after its reset (:meth:`load`: the episode's draw stays the layer's own code) and can be exported
-back (:meth:`layer`).
+module doc: 1. jet deposit and the removal law ``c *= exp(-k_r q dt / q_ref)``, 2. the flow sub-steps, 3. suction
+from the disk under the tip) in one compiled call that loops over the envs (Numba, ``nogil``; with ``nthread > 1``
+the rows are split into that many contiguous chunks run on a thread pool, each row's numbers independent of the
+split). The arithmetic is the single layer's, operation for operation: its Gaussian footprint, NumPy's pairwise
+summation order for every sum fed back into the state or the counters, and :mod:`~surg_envs.physiology.
+liquid_kernel`'s flow sub-step restricted to the bounding box of the mobile cells (``h > h_ret``) grown by one
+cell, outside which that sub-step changes nothing (every face flux there is ``0 * dH``), and skipped when no cell
+is mobile (a patch whose liquid is all held by the tissue costs one scan). So a batch row equals the single layer
+stepped with the same inputs bit for bit where Numba's ``exp`` is NumPy's (``tests/test_liquid_batch.py`` checks
+it; else to 1e-12). A row is loaded from a single layer after its reset (:meth:`load`: the episode's draw stays
+the layer's own code) and can be exported back (:meth:`layer`).
 
 Without Numba the batch falls back to stepping one ``LiquidLayer`` per row (the same numbers, no speed-up).
 """
@@ -48,10 +50,9 @@ def _get_kernel():
     """The compiled batch step (None without Numba)."""
     global _batch_kernel
     if _batch_kernel is None:
-        substep = liquid_kernel._get()
-        if substep is None:
+        if not liquid_kernel.available():  # no Numba (or it cannot compile here)
             return None
-        _batch_kernel = _compile(substep)
+        _batch_kernel = _compile()
     return _batch_kernel
 
 
@@ -200,7 +201,7 @@ class LiquidBatch:
         return np.where(masks, 0.0, self.depth[idx]).sum(axis=(1, 2)) * self.cell_area
 
 
-def _compile(flow_substep):
+def _compile():
     from numba import njit
 
     @njit(cache=False, fastmath=False, nogil=True)
@@ -260,6 +261,98 @@ def _compile(flow_substep):
         return a, max(a, b)
 
     @njit(cache=False, fastmath=False, nogil=True)
+    def box_substep(zp, h, s, row, beta, immobile, beta_per_mob, margin, carry, H, w, c):  # pragma: no cover
+        """``liquid_kernel.flow_substep`` restricted to the cells it can change: only a mobile cell (``h >
+        immobile``) sends, so a cell farther than one cell from every mobile one keeps its numbers exactly (each of
+        its face fluxes is ``0 * dH``). The same operations in the same order on the bounding box of the mobile
+        cells grown by one (H, w, c over two more rows); False (and nothing done) when no cell is mobile."""
+        n = h.size
+        nrow = n // row
+        r0, r1, c0, c1 = nrow, -1, row, -1
+        for k in range(n):
+            if h[k] > immobile:
+                i, j = k // row, k % row
+                r0, r1 = min(r0, i), max(r1, i)
+                c0, c1 = min(c0, j), max(c1, j)
+        if r1 < 0:
+            return False
+        last_x = n - 1
+        last_y = n - row
+        fa, fb = max(r0 - 2, 0) * row, min(r1 + 3, nrow) * row  # rows whose H, w, c the box reads
+        for k in range(fa, fb):  # free surface and unlimited weight beta * mobility
+            H[k] = zp[k] + h[k]
+            m = h[k] - immobile
+            if m < 0.0:
+                m = 0.0
+            x = m * beta_per_mob
+            w[k] = x if x < beta else beta
+        for i in range(r0, r1 + 1):  # flux limiter (a cell of weight 0 keeps 0)
+            for k in range(i * row + c0, i * row + c1 + 1):
+                if w[k] == 0.0:
+                    continue
+                d = 0.0
+                if k < last_x:
+                    v = H[k] - H[k + 1]
+                    if v > 0.0:
+                        d = d + v
+                if k >= 1:
+                    v = H[k - 1] - H[k]
+                    if v < 0.0:
+                        d = d - v
+                if k < last_y:
+                    v = H[k] - H[k + row]
+                    if v > 0.0:
+                        d = d + v
+                if k >= row:
+                    v = H[k - row] - H[k]
+                    if v < 0.0:
+                        d = d - v
+                d = d * w[k]
+                d = d + 1e-300
+                m = h[k] - immobile
+                if m < 0.0:
+                    m = 0.0
+                q = (m * margin) / d
+                if q > 1.0:
+                    q = 1.0
+                w[k] = w[k] * q
+        if carry:
+            for k in range(fa, fb):
+                c[k] = (s[k] / (h[k] + 1e-300)) * w[k]
+        for i in range(max(r0 - 1, 0), min(r1 + 2, nrow)):
+            for k in range(i * row + max(c0 - 1, 0), i * row + min(c1 + 2, row)):
+                a = h[k]
+                b = s[k]
+                if k < last_x:
+                    v = H[k] - H[k + 1]
+                    j = k if v > 0.0 else k + 1
+                    a = a - w[j] * v
+                    if carry:
+                        b = b - c[j] * v
+                if k >= 1:
+                    v = H[k - 1] - H[k]
+                    j = k - 1 if v > 0.0 else k
+                    a = a + w[j] * v
+                    if carry:
+                        b = b + c[j] * v
+                if k < last_y:
+                    v = H[k] - H[k + row]
+                    j = k if v > 0.0 else k + row
+                    a = a - w[j] * v
+                    if carry:
+                        b = b - c[j] * v
+                if k >= row:
+                    v = H[k - row] - H[k]
+                    j = k - row if v > 0.0 else k
+                    a = a + w[j] * v
+                    if carry:
+                        b = b + c[j] * v
+                h[k] = a
+                if carry:
+                    s[k] = b if b > 0.0 else 0.0
+        return True
+
+    @njit(cache=False, fastmath=False, nogil=True)
     def step(zp, state, cont, counters, idx, jet, suction, dt, n_sub, beta, row, ny, nx, dx, area, x0, y0, xc, yc,
              sigma, trunc, wash, immobile, mobility, margin, carry, outflow, ring, radius):  # pragma: no cover
         width = int(2 * trunc * sigma / dx) + 4
@@ -271,6 +364,9 @@ def _compile(flow_substep):
         disk_k = np.empty(ny * nx, dtype=np.int64)
         disk_v = np.empty(ny * nx)
         removed = np.empty(ny * nx)
+        buf_h = np.zeros(zp.shape[1])
+        buf_w = np.zeros(zp.shape[1])
+        buf_c = np.zeros(zp.shape[1])
         for r in range(idx.size):
             e = idx[r]
             h = state[e, 0]
@@ -304,8 +400,9 @@ def _compile(flow_substep):
             # 2. flow (LiquidLayer._flow_substep, the compiled kernel, then the ghost ring's outflow)
             if beta > 0.0:
                 for _ in range(n_sub):
-                    flow_state = state[e]
-                    flow_substep(zp[e], flow_state, row, beta, immobile, beta / mobility, margin, carry)
+                    if not box_substep(zp[e], h, s, row, beta, immobile, beta / mobility, margin, carry, buf_h, buf_w,
+                                       buf_c):
+                        break  # nothing mobile: this sub-step and the next ones change nothing
                     if outflow:
                         for q in range(ring.size):
                             ring_h[q] = h[ring[q]]

@@ -2,8 +2,9 @@
 (Gymnasium's ``SyncVectorEnv``), so ``make_vec(..., vectorization_mode="vector_entry_point")`` works for every id
 with the same autoreset, ``info`` and seeding conventions as the native ones, without their speed.
 
-Used by: SurgEnvs/VesselClamping-v0/v1 and SurgEnvs/CleaningSuction-v0/v1 (their per-step sensing, laser-spot ray casts,
-the endoscope image and the height-field liquid model, is per-env Python and rendering that is not batched yet),
+Used by: SurgEnvs/VesselClamping-v0/v1 (their per-step sensing, laser-spot ray casts and the endoscope image, is
+per-env Python and rendering that is not batched yet), SurgEnvs/CleaningSuction-v* with ``obs_mode="pixels"`` (the
+endoscope image; the features observation is native, ``surg_envs/vector/suction.py``)
 and SurgEnvs/BeatingHeart-v* with recorded inputs (``heart_recording`` or ``ecg``; the synthetic inputs are native,
 ``surg_envs/vector/heart.py``). See the README's "Native vector envs" section.
 """
@@ -55,6 +56,7 @@ class VesselClampingSyncVectorEnv(SyncFallbackVectorEnv):
 
 
 class CleaningSuctionSyncVectorEnv(SyncFallbackVectorEnv):
-    """SurgEnvs/CleaningSuction-v0 and -v1: vector entry point (fallback, not native)."""
+    """SurgEnvs/CleaningSuction-v0/v1/v2 with ``obs_mode="pixels"`` (fallback, not native; chosen by
+    ``surg_envs.vector.suction.make_cleaning_suction_vector_env``)."""
 
     env_entry_point = "surg_envs.envs.cleaning_suction:CleaningSuctionEnv"
