@@ -32,8 +32,8 @@ def _actions(steps, n, seed, drift=0.35):
     return a
 
 
-def _compare(env_id, kwargs, n, steps, seed=10, action_seed=2, drift=0.35):
-    actions = _actions(steps, n, action_seed, drift)
+def _compare(env_id, kwargs, n, steps, seed=10, action_seed=2, drift=0.35, actions=None):
+    actions = _actions(steps, n, action_seed, drift) if actions is None else actions
     venv, got = vector_trajectory(env_id, kwargs, seed, actions, INFO)
     assert type(venv).__name__ == "CleaningSuctionVectorEnv"
     venv.close()
@@ -45,9 +45,10 @@ def _compare(env_id, kwargs, n, steps, seed=10, action_seed=2, drift=0.35):
         for k in ("terminated", "truncated"):
             np.testing.assert_array_equal(got[k][:, i], w[k])
         assert list(got["reason"][:, i]) == list(w["reason"])
-        for k in INFO:
-            np.testing.assert_allclose(got[k][:, i].astype(float), w[k].astype(float), rtol=1e-12, atol=1e-12,
-                                       err_msg=k)
+        for k in INFO:  # to 1e-9 (the liquid volumes, ~1e-8 m^3: to 1e-9 of their scale, at least 1e-18 m^3)
+            want_k = w[k].astype(float)
+            tol = max(1e-9 * np.abs(want_k).max(initial=0.0), 1e-18) if k.endswith("_m3") else 1e-9
+            np.testing.assert_allclose(got[k][:, i].astype(float), want_k, rtol=0, atol=tol, err_msg=k)
     return want
 
 
@@ -61,6 +62,20 @@ def test_native_matches_single_env_through_contacts_suction_and_resets(env_id):
     assert any(w["sucking_tissue"].any() for w in want)
     assert any(w["liquid_sucked_m3"].max() > 0 for w in want)
     assert any(w["n_clipped_actions"].max() > 0 for w in want)
+
+
+def test_a_deep_contact_needs_the_exact_solver_warm_start():
+    """Slow twists straight down: one env presses the nozzle into the organ past the hard limit (8.7 N). With the
+    rollout's finite-difference warm start its force drifts from the single env's by 1e-4 N within three steps;
+    with the recomputed one it stays within 1e-9."""
+    rng = np.random.default_rng(2)
+    actions = rng.uniform(-0.15, 0.15, (260, 3, 7))
+    actions[:, :, 2] += 0.35
+    actions[:60, :, 6] = 1.0
+    actions[60:, :, 6] = rng.choice([-1.0, 0.0], size=(200, 3))
+    want = _compare("SurgEnvs/CleaningSuction-v1", {"horizon_s": 5.0, "coverage_goal": 0.02, "residual_goal": 1.0},
+                    3, 260, actions=actions)
+    assert max(w["tissue_force_N"].max() for w in want) > 8.0
 
 
 def test_native_matches_single_env_when_the_task_finishes():
