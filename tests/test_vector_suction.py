@@ -180,3 +180,37 @@ def test_one_rollout_and_one_liquid_call_per_step(monkeypatch):
         venv.step(a)
     assert rollouts == [1, 1, 1] and liquid == [4, 4, 4]
     venv.close()
+
+
+def test_reference_policy_closed_loop_matches_the_single_env():
+    """``sweep_and_suction`` (the paper's controller) driving 2 envs for 400 steps on each side: it irrigates and
+    steers from the observation, so the loop only stays together if every observation does."""
+    from baselines.registry import make_policy
+
+    env_id, n, steps = "SurgEnvs/CleaningSuction-v1", 2, 400
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+    obs, _ = venv.reset(seed=30)
+    pols = [make_policy("sweep_and_suction", env_id, venv.single_observation_space, venv.single_action_space,
+                        venv.policy_params()) for _ in range(n)]
+    for i, p in enumerate(pols):
+        p.reset(seed=i)
+    got_obs, got_rew, got_jet = [obs], [], []
+    for _ in range(steps):
+        obs, r, te, tr, info = venv.step(np.stack([p.act(o) for p, o in zip(pols, obs)]))
+        assert not (te | tr).any()
+        got_obs.append(obs)
+        got_rew.append(r)
+        got_jet.append(info["liquid_jetted_m3"])
+    venv.close()
+    for i in range(n):
+        env = gym.make(env_id).unwrapped
+        o, _ = env.reset(seed=30 + i)
+        p = make_policy("sweep_and_suction", env_id, env.observation_space, env.action_space, env.policy_params())
+        p.reset(seed=i)
+        np.testing.assert_array_equal(o, got_obs[0][i])
+        for k in range(steps):
+            o, r, *_ = env.step(p.act(o))
+            np.testing.assert_allclose(o, got_obs[k + 1][i], rtol=0, atol=1e-9)
+            assert abs(r - got_rew[k][i]) <= 1e-9
+        assert got_jet[-1][i] > 0  # it irrigated
+        env.close()
