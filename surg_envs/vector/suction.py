@@ -19,7 +19,8 @@ The step, batched over the envs:
 * the ray casts: the nozzle's jet and the two laser beams (``mj_ray`` against the organ's geom group) and the
   camera's lines of sight to the spots and the LED. The organ is static and the camera fixed, so one scratch
   ``MjData`` (the template's, after its forward) serves every env with its own ``MjModel`` (its episode's height
-  field); these are the only per-env calls in the step (MuJoCo has no batched ray cast);
+  field); with the warm-start forwards above, these are the only per-env MuJoCo calls of a step (MuJoCo has no
+  batched ray cast), about six rays per env;
 * the liquid (:class:`~surg_envs.physiology.liquid_batch.LiquidBatch`, bit-identical to the single layer), the
   Eq. 6 features with pixel noise and hold (NumPy over the batch), the coverage and liquid maps (one ``bincount``),
   the task terminations, rewards and ``info``.
@@ -30,16 +31,17 @@ per step, the F/T noise (6), the pixel noise (3 x 2, ``rng.normal``: the same st
 validates them) with the env's generator, then copy its state into the batch rows.
 
 Semantics as ``SyncVectorEnv`` over the single env (autoreset, ``info`` batching, per-env seeding, the same errors);
-trajectories equal the single env's to ~1e-12 (the rollout's solver warm start: ``batch_physics``). A step whose
+trajectories equal the single env's to ~1e-11 (the rollout's solver warm start away from the organ:
+``batch_physics``; ``tests/test_vector_suction.py`` checks 1e-9 through contacts and resets). A step whose
 physics MuJoCo resets ends like the single env's unstable step (last observation, the reward of a terminating step
 from the last valid state, truncated, ``sim_unstable``); its ``unstable_reason`` names no MuJoCo warning (the
-rollout returns none). ``obs_mode="pixels"`` (rendering) is the ``SyncVectorEnv`` fallback
+rollout returns none). Not reproduced from the single env's generic validity check (``MujocoTaskEnv._invalid_reason``):
+the constraint-, passive- and actuator-force limits and the weld's violation limit (the rollout returns no
+``efc_*``); MuJoCo's own instability resets and non-finite observations or rewards are checked. ``obs_mode="pixels"`` (rendering) is the ``SyncVectorEnv`` fallback
 (:func:`make_cleaning_suction_vector_env`).
 """
 
 from __future__ import annotations
-
-import math
 
 import mujoco
 import numpy as np
