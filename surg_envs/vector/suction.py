@@ -36,10 +36,10 @@ trajectories equal the single env's to ~1e-11 (the rollout's solver warm start a
 physics MuJoCo resets ends like the single env's unstable step (last observation, the reward of a terminating step
 from the last valid state, truncated, ``sim_unstable``); its ``unstable_reason`` names no MuJoCo warning (the
 rollout returns none). Not reproduced from the single env's generic validity check
-(``MujocoTaskEnv._invalid_reason``): the constraint-, passive- and actuator-force limits and the weld's violation
-limit (the rollout returns no ``efc_*``); MuJoCo's own instability resets and non-finite observations or rewards
-are checked. ``obs_mode="pixels"`` (rendering) is the ``SyncVectorEnv`` fallback
-(:func:`make_cleaning_suction_vector_env`).
+(``MujocoTaskEnv._invalid_reason``, which only acts on a state its cheap test cannot clear): the runaway speed, the
+constraint, passive and actuator force limits and the weld's violation limit (the rollout returns no ``efc_*``);
+MuJoCo's own instability resets and non-finite observations or rewards are checked. ``obs_mode="pixels"``
+(rendering) is the ``SyncVectorEnv`` fallback (:func:`make_cleaning_suction_vector_env`).
 """
 
 from __future__ import annotations
