@@ -214,3 +214,39 @@ def test_reference_policy_closed_loop_matches_the_single_env():
             assert abs(r - got_rew[k][i]) <= 1e-9
         assert got_jet[-1][i] > 0  # it irrigated
         env.close()
+
+
+@pytest.mark.parametrize("env_id", ["SurgEnvs/CleaningSuction-v1", "SurgEnvs/CleaningSuction-v2"])
+def test_an_unstable_step_ends_like_the_single_envs(env_id, monkeypatch):
+    """A step whose physics MuJoCo resets (forced here on env 0): the last observation, the single env's
+    ``_unstable_step`` reward (v2: the termination charge for the steps left), truncated, flagged; the next step
+    resets env 0 while env 1 goes on."""
+    actions = _actions(80, 2, 4)
+    venv = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
+    venv.reset(seed=50)
+    for a in actions[:40]:
+        last_obs, *_ = venv.step(a)
+    real = venv.physics.step
+    monkeypatch.setattr(venv.physics, "step", lambda idx=None: np.asarray(real(idx)) & (np.arange(2) != 0))
+    obs, r, te, tr, info = venv.step(actions[40])
+    monkeypatch.setattr(venv.physics, "step", real)
+    assert tr[0] and not te[0] and info["sim_unstable"][0] and info["termination_reason"][0] == "sim_unstable"
+    assert not info["sim_unstable"][1]
+    np.testing.assert_array_equal(obs[0], last_obs[0])
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=50)
+    for a in actions[:40, 0]:
+        env.step(a)
+    env._apply_action(env._clip_action(actions[40, 0]))
+    _, r_single, te_s, tr_s, info_s = env._unstable_step("forced", float(env.data.time))
+    assert tr_s and not te_s
+    assert abs(r[0] - r_single) <= 1e-9 * max(1.0, abs(r_single))
+    for k, v in info_s["reward_terms"].items():
+        assert abs(info["reward_terms"][k][0] - v) <= 1e-9 * max(1.0, abs(v)), k
+    if env_id.endswith("v2"):
+        assert info["reward_terms"]["termination"][0] > 0
+    obs2, r2, te2, tr2, _ = venv.step(actions[41])
+    assert r2[0] == 0.0 and not (te2[0] or tr2[0])  # the reset step
+    np.testing.assert_array_equal(obs2[0], env.reset()[0])  # env 0's next episode, from its own generator
+    venv.close()
+    env.close()
