@@ -2,9 +2,9 @@
 (Gymnasium's ``SyncVectorEnv``), so ``make_vec(..., vectorization_mode="vector_entry_point")`` works for every id
 with the same autoreset, ``info`` and seeding conventions as the native ones, without their speed.
 
-Used by: SurgEnvs/CleaningSuction-v0/v1 (its per-step sensing, the endoscope image and the height-field liquid model, is
-per-env Python and rendering that is not batched yet), SurgEnvs/VesselClamping-v* with ``obs_mode="pixels"`` (the
-endoscope image) or ``spot_dropout_prob > 0`` (the features mode is native, ``surg_envs/vector/clamping.py``), and
+Used by: SurgEnvs/VesselClamping-v* with ``obs_mode="pixels"`` (the endoscope image) or ``spot_dropout_prob > 0``
+(the features mode is native, ``surg_envs/vector/clamping.py``), SurgEnvs/CleaningSuction-v* with
+``obs_mode="pixels"`` (the features observation is native, ``surg_envs/vector/suction.py``), and
 SurgEnvs/BeatingHeart-v* with recorded inputs (``heart_recording`` or ``ecg``; the synthetic inputs are native,
 ``surg_envs/vector/heart.py``). See the README's "Native vector envs" section.
 """
@@ -57,6 +57,7 @@ class VesselClampingSyncVectorEnv(SyncFallbackVectorEnv):
 
 
 class CleaningSuctionSyncVectorEnv(SyncFallbackVectorEnv):
-    """SurgEnvs/CleaningSuction-v0 and -v1: vector entry point (fallback, not native)."""
+    """SurgEnvs/CleaningSuction-v0/v1/v2 with ``obs_mode="pixels"`` (fallback, not native; chosen by
+    ``surg_envs.vector.suction.make_cleaning_suction_vector_env``)."""
 
     env_entry_point = "surg_envs.envs.cleaning_suction:CleaningSuctionEnv"
