@@ -145,10 +145,14 @@ class BatchHeartSignals:
 
     def pose_and_phases(self, idx: np.ndarray, t: np.ndarray, keep: bool = True) -> tuple[np.ndarray, ...]:
         """``(quat, pos, true phi_d, true phi_h)`` (one look-up of the schedules for both)."""
+        phi_d, phi_h, amp = self.phases_and_amplitude(idx, t, keep)
+        return (*self.motion.pose(phi_d, phi_h, amp), phi_d, phi_h)
+
+    def phases_and_amplitude(self, idx: np.ndarray, t: np.ndarray, keep: bool = True) -> tuple[np.ndarray, ...]:
+        """``(true phi_d, true phi_h, beat amplitude)`` at ``t``: the inputs of Eq. 7 (``keep``: :meth:`_cycle`)."""
         _, phi_d = self._cycle(self.breaths, idx, t, keep)
         k, phi_h = self._cycle(self.beats, idx, t, keep)
-        amp = self.beat_amplitudes.a[idx, k]
-        return (*self.motion.pose(phi_d, phi_h, amp), phi_d, phi_h)
+        return phi_d, phi_h, self.beat_amplitudes.a[idx, k]
 
     def monitor_phase(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
         """The cardiac phase the monitor reports (the observed phi_h)."""

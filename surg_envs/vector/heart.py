@@ -33,13 +33,15 @@ import numpy as np
 from gymnasium.vector.utils import batch_space
 
 from surg_envs.envs import heart_math as hm
-from surg_envs.envs.beating_heart import K_P, BeatingHeartEnv
+from surg_envs.envs.beating_heart import K_P, OBS_BLOCKS, BeatingHeartEnv
 from surg_envs.envs.mujoco_env import MAX_SPEED
 from surg_envs.geometry import se3
 from surg_envs.models.heart import spatial_acceleration_force, tool_twist
 from surg_envs.physiology import batch_rotations as br
 from surg_envs.physiology.batch_signals import BatchHeartSignals, is_synthetic
 from surg_envs.physiology.heart_signals import LEAD_IN_S
+from surg_envs.validation import check_bool
+from surg_envs.vector import heart_kernel
 from surg_envs.vector.base import NativeVectorEnv, parse_vector_args
 from surg_envs.vector.batch_physics import FULL, BatchPhysics
 
@@ -47,6 +49,7 @@ _ST = mujoco.mjtState
 CONTROL = int(_ST.mjSTATE_QFRC_APPLIED) | int(_ST.mjSTATE_MOCAP_POS) | int(_ST.mjSTATE_MOCAP_QUAT)
 #: slack of the contact bound (m): far above the collision routines' tolerances, far below the tip's 2 mm
 NEAR_PAD_M = 2e-4
+_EMPTY4, _EMPTY3 = np.zeros((0, 4)), np.zeros((0, 3))
 
 
 def collision_pairs(model: mujoco.MjModel) -> list[tuple[int, int]]:
@@ -87,8 +90,9 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
     env's kwargs (synthetic inputs only; see :func:`make_beating_heart_vector_env`)."""
 
     def __init__(self, num_envs: int = 1, *, nthread: int | None = None, autoreset_mode="next_step",
-                 render_mode: str | None = None, **kwargs):
+                 render_mode: str | None = None, compiled: bool = True, **kwargs):
         n, mode, nthread = parse_vector_args(num_envs, autoreset_mode, nthread, render_mode)
+        compiled = check_bool("compiled", compiled)
         self.template = t = BeatingHeartEnv(**kwargs)
         if not is_synthetic(t.signals):
             raise ValueError("the native BeatingHeart vector env takes synthetic inputs only; with heart_recording "
@@ -141,7 +145,40 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self._init_noise(self._k_noise)
         self._horizon_steps = t.max_episode_steps
         self._weights = t.rewards.weights
+        #: the compiled step (``vector/heart_kernel.py``), None for the NumPy path
+        self._kernels = heart_kernel.kernels() if compiled else None
+        if self._kernels is not None:
+            self._setup_kernel_args()
         del ph
+
+    def _setup_kernel_args(self) -> None:
+        """The constant inputs of the compiled step (``vector/heart_kernel.py``)."""
+        t = self.template
+        mo = t.motion
+        self._kc_motion = tuple(np.ascontiguousarray(np.stack([c.rot_cos, c.rot_sin, c.pos_cos, c.pos_sin]),
+                                                     dtype=float) for c in (mo.respiratory, mo.cardiac))
+        self._kc_scales = (np.asarray(mo.rest_position, dtype=float).copy(), float(mo.respiration_scale),
+                           float(mo.cardiac_scale))
+        self._kc_cols = (self._qpos_pos.start, self._qpos_quat.start, self._qvel_lin.start, self._qvel_ang.start)
+        c = self._cull
+        if c is None:
+            z3 = np.zeros(3)
+            self._kc_cull = (False, z3, z3, np.eye(3), np.ones(3))
+            self._kc_bound = (0.0, 0.0, NEAR_PAD_M, 1.0, False)
+        else:
+            self._kc_cull = (True, c["tip_pos"], c["ell_pos"], c["ell_rot"], c["ell_size"])
+            self._kc_bound = (c["tip_radius"], c["margin"], NEAR_PAD_M, float(np.min(c["ell_size"])), True)
+        twist = t.action_mode != "acceleration"
+        self._kc_action = (twist, np.asarray(t._vel_scale if twist else t._acc_scale, dtype=float),
+                           float(t.twist_gain), float(t.physics.tool_mass),
+                           np.asarray(t.physics.tool_inertia, dtype=float),
+                           0.0 if c is None else c["arm"], float(t.control_dt))
+        self._kc_ref = (t.reference_schedule == "fig4", self._deltas.astype(float),
+                        np.ascontiguousarray(self._e_mats, dtype=float), np.ascontiguousarray(self._e_quats, dtype=float),
+                        float(K_P), np.ascontiguousarray(np.broadcast_to(np.asarray(t._k_rot, dtype=float), 3)))
+        names = [b.name for b in OBS_BLOCKS]
+        if sum(b.size for b in OBS_BLOCKS) != heart_kernel.OBS_SIZE or [b.name for b in t.layout.blocks[:len(names)]] != names:
+            raise RuntimeError("the compiled step's observation blocks differ from beating_heart.OBS_BLOCKS")
 
     # ------------------------------------------------------------ contacts
     def _setup_contacts(self, m: mujoco.MjModel) -> None:
@@ -283,21 +320,12 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
     def _step_rows(self, idx, a, reward, terminated, truncated, info) -> None:
         t = self.template
         ph = self.physics
-        clipped = np.clip(a, -1.0, 1.0)
-        self.n_clipped[idx] += (clipped != a).any(axis=1)
         st = ph.state[idx]
         qpos, qvel = st[:, 1:1 + ph.nq], st[:, ph._qvel]
-        tool = self._tool(qpos, qvel)
-        r_tool = br.quat_to_mat(tool[0])
-        if t.action_mode == "acceleration":
-            acc = clipped * t._acc_scale
-        else:
-            acc = t.twist_gain * (clipped * t._vel_scale - tool_twist(*tool, r=r_tool))
-        ph.ctrl[idx, self._frc] = spatial_acceleration_force(*tool, acc, t.physics.tool_mass, t.physics.tool_inertia,
-                                                             r=r_tool)
+        # the action's force; the envs that may touch the heart during the substeps (it holds its pose meanwhile:
+        # the tip's clearance now, less how far it can travel)
+        near = (self._act_compiled if self._kernels is not None else self._act_numpy)(idx, a, qpos, qvel)
         t_before = st[:, 0]
-        # during the substeps the heart holds its pose: the tip's clearance now, less how far it can travel
-        near = self._near(self.scaled[idx], self._travel(qvel, idx))
         stable = np.ones(len(idx), dtype=bool)
         if not near.all():
             stable[~near] = ph.step(idx[~near])
@@ -313,18 +341,103 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         invalid = ~stable | ~np.isfinite(st).all(axis=1)
         invalid |= np.where(invalid, True, np.abs(np.nan_to_num(qvel)).max(axis=1) > MAX_SPEED)
         self.steps[idx] += 1
-        # the heart moves to the new time; contacts against it
+        # the heart moves to the new time; the observation, Eq. 12; contacts against the heart
+        o = (self._observe_compiled if self._kernels is not None else self._observe_numpy)(idx, time, qpos, qvel)
+        q_h, p_h, phi_d, phi_h, obs_h, scaled, turned, reduced, delta, obs, err = o
+        ncon = self._contacts(idx, qpos, q_h, p_h, scaled)
+        changed = (delta != self._deltas[self.reduced[idx].astype(int)]) | (turned != self.turned[idx])
+        # terminations, reward
+        collision = ncon > 0
+        runaway = ~collision & (err["position_error_mm"] * 1e-3 > t.runaway_distance)
+        term = collision | runaway
+        remaining = np.where(term, hm.remaining_steps(t.horizon_s, time, t.control_dt), 0.0)
+        terms = hm.reward_terms(t.reward_form, err["J_tran"], err["J_rot"], remaining, t.j_runaway)
+        r = t.rewards.combine_batch(terms)
+        # the single env's order: a MuJoCo instability first; an invalid state unless the env terminated itself;
+        # then a non-finite observation or reward
+        bad = ~stable | (invalid & ~term) | ~np.isfinite(obs).all(axis=1) | ~np.isfinite(r)
+        ok = ~bad
+        horizon = ok & ~term & (self.steps[idx] >= self._horizon_steps)
+        # commit the rows that stepped validly (all of them, the usual case, by plain slices)
+        if ok.all() and len(idx) == self.num_envs:
+            good, sel = slice(None), slice(None)
+        else:
+            good, sel = idx[ok], ok
+        self._obs[good] = obs[sel]
+        ph.ctrl[good, self._mocap_cols[0]:self._mocap_cols[-1] + 1] = np.concatenate([p_h, q_h], axis=1)[sel]
+        self.heart_q[good], self.heart_p[good] = q_h[sel], p_h[sel]
+        self.scaled[good] = scaled[sel]
+        self.turned[good], self.reduced[good] = turned[sel], reduced[sel]
+        reward[good] = r[sel]
+        terminated[good] = term[sel]
+        truncated[good] = horizon[sel]
+        if term.any() or horizon.any():
+            reasons = np.where(collision, "collision", np.where(runaway, "runaway", np.where(horizon, "horizon", "")))
+            info["termination_reason"][good] = reasons[sel]
+        else:
+            info["termination_reason"][good] = ""
+        rows = {"position_error_mm": err["position_error_mm"], "orientation_error_deg": err["orientation_error_deg"],
+                "J": err["J_tran"] + err["J_rot"], "J_tran": err["J_tran"], "J_rot": err["J_rot"], "delta_m": delta,
+                "true_ventilator_phase": phi_d, "true_cardiac_phase": phi_h, "observed_ventilator_phase": phi_d,
+                "observed_cardiac_phase": obs_h, "time_s": time, "true_heart_pos": p_h,
+                "reference_changed": changed, "is_success": horizon}
+        for name, v in rows.items():
+            info[name][good] = v[sel]
+        info["sim_unstable"][good] = False
+        info["unstable_reason"][good] = ""
+        info["n_clipped_actions"][good] = self.n_clipped[good]
+        for name, v in terms.items():
+            info["reward_terms"][name][good] = np.broadcast_to(v, ok.shape)[sel]
+        if bad.any():
+            self._unstable_rows(idx[bad], t_before[bad] + t.control_dt, reward, truncated, info)
+
+    def _act_numpy(self, idx, a, qpos, qvel) -> np.ndarray:
+        """The action's applied force (Eq. 20) into the controls and the rows that may touch the heart during the
+        coming step (NumPy)."""
+        t = self.template
+        clipped = np.clip(a, -1.0, 1.0)
+        self.n_clipped[idx] += (clipped != a).any(axis=1)
+        tool = self._tool(qpos, qvel)
+        r_tool = br.quat_to_mat(tool[0])
+        if t.action_mode == "acceleration":
+            acc = clipped * t._acc_scale
+        else:
+            acc = t.twist_gain * (clipped * t._vel_scale - tool_twist(*tool, r=r_tool))
+        self.physics.ctrl[idx, self._frc] = spatial_acceleration_force(*tool, acc, t.physics.tool_mass,
+                                                                       t.physics.tool_inertia, r=r_tool)
+        return self._near(self.scaled[idx], self._travel(qvel, idx))
+
+    def _act_compiled(self, idx, a, qpos, qvel) -> np.ndarray:
+        """:meth:`_act_numpy` by the compiled kernel (``heart_kernel.before_physics``)."""
+        n = len(idx)
+        force = np.empty((n, 6))
+        near = np.empty(n, dtype=bool)
+        twist, scale, gain, mass, inertia, arm, dt = self._kc_action
+        tip_radius, margin, pad, min_size, cull = self._kc_bound
+        clipped = self._kernels[0](a, qpos, qvel, *self._kc_cols, twist, scale, gain, mass, inertia, arm, dt,
+                                   self.scaled[idx], tip_radius, margin, pad, min_size, cull, force, near)
+        self.n_clipped[idx] += clipped
+        self.physics.ctrl[idx, self._frc] = force
+        return near
+
+    def _privileged(self, idx, time, q_h, p_h) -> list:
+        """The privileged observation blocks: true heart pose, twist and its derivative."""
+        tw, tw_dot = self.signals.twist(idx, time)
+        return [p_h, se3.quat_canonical(q_h), tw, tw_dot]
+
+    def _observe_numpy(self, idx, time, qpos, qvel) -> tuple:
+        """The heart at ``time`` (Eq. 7), the tip's clearance, the reference stage, the observation and Eq. 12
+        (NumPy, the single env's batched functions): ``(q_h, p_h, phi_d, phi_h, observed phi_h, scaled, turned,
+        reduced, delta, obs, errors)``."""
+        t = self.template
         q_h, p_h, phi_d, phi_h = self.signals.pose_and_phases(idx, time)
         q_r, p_r = qpos[:, self._qpos_quat], qpos[:, self._qpos_pos]
         r_tool, r_heart = br.quat_to_mat(q_r), br.quat_to_mat(q_h)
         scaled = self._scaled_distance(qpos, r_tool, p_h, r_heart)
-        ncon = self._contacts(idx, qpos, q_h, p_h, scaled)
         turned, reduced = hm.reference_stage(t.reference_schedule, time)
         delta = self._deltas[reduced.astype(int)]
-        changed = (delta != self._deltas[self.reduced[idx].astype(int)]) | (turned != self.turned[idx])
         e = self._e_mats[turned.astype(int)]
         e_quat = self._e_quats[turned.astype(int)]
-        # observation
         if t.sensing_latency_s > 0:
             q_m, p_m = self.signals.pose(idx, np.maximum(time - t.sensing_latency_s, -LEAD_IN_S))
             r_m = None
@@ -347,51 +460,44 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
                 self.signals.ecg_at(idx, time)[:, None], hm.position_error(r_rel, p_rel, delta),
                 hm.rotation_error(e_quat, q_m, q_r)]
         if t.privileged:
-            tw, tw_dot = self.signals.twist(idx, time)
-            cols += [p_h, se3.quat_canonical(q_h), tw, tw_dot]
+            cols += self._privileged(idx, time, q_h, p_h)
         obs = np.concatenate(cols, axis=1).astype(np.float32)
         np.clip(obs, t.layout.low, t.layout.high, out=obs)
-        # Eq. 12, terminations, reward
         err = hm.pose_errors(q_h, p_h, q_r, p_r, delta, e, K_P, t._k_rot, r_heart, r_tool)
-        collision = ncon > 0
-        runaway = ~collision & (err["position_error_mm"] * 1e-3 > t.runaway_distance)
-        term = collision | runaway
-        remaining = np.where(term, hm.remaining_steps(t.horizon_s, time, t.control_dt), 0.0)
-        terms = hm.reward_terms(t.reward_form, err["J_tran"], err["J_rot"], remaining, t.j_runaway)
-        r = t.rewards.combine_batch(terms)
-        # the single env's order: a MuJoCo instability first; an invalid state unless the env terminated itself;
-        # then a non-finite observation or reward
-        bad = ~stable | (invalid & ~term) | ~np.isfinite(obs).all(axis=1) | ~np.isfinite(r)
-        ok = ~bad
-        horizon = ok & ~term & (self.steps[idx] >= self._horizon_steps)
-        reasons = np.where(collision, "collision", np.where(runaway, "runaway", np.where(horizon, "horizon", "")))
-        # commit the rows that stepped validly (all of them, the usual case, by plain slices)
-        if ok.all() and len(idx) == self.num_envs:
-            good, sel = slice(None), slice(None)
+        return q_h, p_h, phi_d, phi_h, obs_h, scaled, turned, reduced, delta, obs, err
+
+    def _observe_compiled(self, idx, time, qpos, qvel) -> tuple:
+        """:meth:`_observe_numpy` by the compiled kernel (``heart_kernel.after_physics``); the schedule, monitor and
+        ECG look-ups (with their hints and the lazy ECG) and the noise draws stay the NumPy path's."""
+        t = self.template
+        sig = self.signals
+        n = len(idx)
+        phi_d, phi_h, amp = sig.phases_and_amplitude(idx, time)
+        obs_h = sig.monitor_phase(idx, time)
+        ecg = sig.ecg_at(idx, time)
+        resp, card = self._kc_motion
+        rest, resp_scale, card_scale = self._kc_scales
+        if t.sensing_latency_s > 0:
+            lat = sig.phases_and_amplitude(idx, np.maximum(time - t.sensing_latency_s, -LEAD_IN_S), keep=False)
+            lat_q, lat_p = self._kernels[2](*lat, resp, card, rest, resp_scale, card_scale)
         else:
-            good, sel = idx[ok], ok
-        self._obs[good] = obs[sel]
-        ph.ctrl[good, self._mocap_cols[0]:self._mocap_cols[-1] + 1] = np.concatenate([p_h, q_h], axis=1)[sel]
-        self.heart_q[good], self.heart_p[good] = q_h[sel], p_h[sel]
-        self.scaled[good] = scaled[sel]
-        self.turned[good], self.reduced[good] = turned[sel], reduced[sel]
-        reward[good] = r[sel]
-        terminated[good] = term[sel]
-        truncated[good] = horizon[sel]
-        rows = {"position_error_mm": err["position_error_mm"], "orientation_error_deg": err["orientation_error_deg"],
-                "J": err["J_tran"] + err["J_rot"], "J_tran": err["J_tran"], "J_rot": err["J_rot"], "delta_m": delta,
-                "true_ventilator_phase": phi_d, "true_cardiac_phase": phi_h, "observed_ventilator_phase": obs_d,
-                "observed_cardiac_phase": obs_h, "time_s": time, "true_heart_pos": p_h,
-                "reference_changed": changed, "termination_reason": reasons, "is_success": horizon}
-        for name, v in rows.items():
-            info[name][good] = v[sel]
-        info["sim_unstable"][good] = False
-        info["unstable_reason"][good] = ""
-        info["n_clipped_actions"][good] = self.n_clipped[good]
-        for name, v in terms.items():
-            info["reward_terms"][name][good] = np.broadcast_to(v, ok.shape)[sel]
-        if bad.any():
-            self._unstable_rows(idx[bad], t_before[bad] + t.control_dt, reward, truncated, info)
+            lat_q, lat_p = _EMPTY4, _EMPTY3
+        z = self._step_noise(idx) if self._k_noise else np.zeros((n, 0))
+        q_h, p_h = np.empty((n, 4)), np.empty((n, 3))
+        scaled = np.empty(n)
+        obs64 = np.empty((n, heart_kernel.OBS_SIZE))
+        err = np.empty((n, 5))
+        stage = np.empty((n, 2), dtype=bool)
+        self._kernels[1](time, qpos, qvel, *self._kc_cols, phi_d, phi_h, amp, obs_h, ecg, resp, card, rest,
+                         resp_scale, card_scale, lat_q, lat_p, z, float(t.pose_noise_pos_m), float(t.pose_noise_rot),
+                         *self._kc_cull, *self._kc_ref, q_h, p_h, scaled, obs64, err, stage)
+        if t.privileged:
+            obs64 = np.concatenate([obs64, *self._privileged(idx, time, q_h, p_h)], axis=1)
+        obs = obs64.astype(np.float32)
+        np.clip(obs, t.layout.low, t.layout.high, out=obs)
+        errors = {"J_tran": err[:, 0], "J_rot": err[:, 1], "position_error_mm": err[:, 2],
+                  "orientation_error_deg": err[:, 3]}
+        return q_h, p_h, phi_d, phi_h, obs_h, scaled, stage[:, 0], stage[:, 1], err[:, 4], obs, errors
 
     def _unstable_rows(self, rows, t_end, reward, truncated, info) -> None:
         """The single env's ``_unstable_step``: the last valid observation and ``info``, truncated, flagged, the
