@@ -273,11 +273,11 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
             self._spare.append(d)
 
     def _contacts(self, idx: np.ndarray, qpos: np.ndarray, heart_q: np.ndarray, heart_p: np.ndarray,
-                  scaled: np.ndarray) -> np.ndarray:
+                  near: np.ndarray) -> np.ndarray:
         """``ncon`` after the heart moved (the single env's ``update_contacts``), MuJoCo's collision for the envs
-        the bound cannot clear."""
+        the bound cannot clear (``near``: :meth:`_near` of their tips' clearance)."""
         ncon = np.zeros(len(idx), dtype=np.int64)
-        near = np.flatnonzero(self._near(scaled))
+        near = np.flatnonzero(near)
         d = self._scratch
         for j in near:
             m = self.physics.models[idx[j]]
@@ -336,15 +336,13 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
                 self._leave_exact(int(i))
         self._fresh[idx] = False
         st = ph.state[idx]
-        qpos, qvel = st[:, 1:1 + ph.nq], st[:, ph._qvel]
         time = st[:, 0]
-        invalid = ~stable | ~np.isfinite(st).all(axis=1)
-        invalid |= np.where(invalid, True, np.abs(np.nan_to_num(qvel)).max(axis=1) > MAX_SPEED)
         self.steps[idx] += 1
         # the heart moves to the new time; the observation, Eq. 12; contacts against the heart
-        o = (self._observe_compiled if self._kernels is not None else self._observe_numpy)(idx, time, qpos, qvel)
-        q_h, p_h, phi_d, phi_h, obs_h, scaled, turned, reduced, delta, obs, err = o
-        ncon = self._contacts(idx, qpos, q_h, p_h, scaled)
+        o = (self._observe_compiled if self._kernels is not None else self._observe_numpy)(idx, st)
+        q_h, p_h, phi_d, phi_h, obs_h, scaled, near_now, bad_state, turned, reduced, delta, obs, err = o
+        invalid = ~stable | bad_state
+        ncon = self._contacts(idx, st[:, 1:1 + ph.nq], q_h, p_h, near_now)
         changed = (delta != self._deltas[self.reduced[idx].astype(int)]) | (turned != self.turned[idx])
         # terminations, reward
         collision = ncon > 0
@@ -425,11 +423,17 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         tw, tw_dot = self.signals.twist(idx, time)
         return [p_h, se3.quat_canonical(q_h), tw, tw_dot]
 
-    def _observe_numpy(self, idx, time, qpos, qvel) -> tuple:
-        """The heart at ``time`` (Eq. 7), the tip's clearance, the reference stage, the observation and Eq. 12
-        (NumPy, the single env's batched functions): ``(q_h, p_h, phi_d, phi_h, observed phi_h, scaled, turned,
-        reduced, delta, obs, errors)``."""
+    def _observe_numpy(self, idx, st) -> tuple:
+        """The heart at the new time (Eq. 7), the tip's clearance, the state's validity, the reference stage, the
+        observation and Eq. 12 (NumPy, the single env's batched functions) for the rows ``idx`` (``st``: their
+        states): ``(q_h, p_h, phi_d, phi_h, observed phi_h, scaled, near, bad state, turned, reduced, delta, obs,
+        errors)``."""
         t = self.template
+        ph = self.physics
+        qpos, qvel = st[:, 1:1 + ph.nq], st[:, ph._qvel]
+        time = st[:, 0]
+        bad_state = ~np.isfinite(st).all(axis=1)
+        bad_state |= np.where(bad_state, True, np.abs(np.nan_to_num(qvel)).max(axis=1) > MAX_SPEED)
         q_h, p_h, phi_d, phi_h = self.signals.pose_and_phases(idx, time)
         q_r, p_r = qpos[:, self._qpos_quat], qpos[:, self._qpos_pos]
         r_tool, r_heart = br.quat_to_mat(q_r), br.quat_to_mat(q_h)
@@ -464,17 +468,18 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         obs = np.concatenate(cols, axis=1).astype(np.float32)
         np.clip(obs, t.layout.low, t.layout.high, out=obs)
         err = hm.pose_errors(q_h, p_h, q_r, p_r, delta, e, K_P, t._k_rot, r_heart, r_tool)
-        return q_h, p_h, phi_d, phi_h, obs_h, scaled, turned, reduced, delta, obs, err
+        return (q_h, p_h, phi_d, phi_h, obs_h, scaled, self._near(scaled), bad_state, turned, reduced, delta, obs,
+                err)
 
-    def _observe_compiled(self, idx, time, qpos, qvel) -> tuple:
-        """:meth:`_observe_numpy` by the compiled kernel (``heart_kernel.after_physics``); the schedule, monitor and
-        ECG look-ups (with their hints and the lazy ECG) and the noise draws stay the NumPy path's."""
+    def _observe_compiled(self, idx, st) -> tuple:
+        """:meth:`_observe_numpy` by the compiled kernel (``heart_kernel.after_physics``, look-ups included); the
+        lazy ECG's extension, the noise draws and the privileged blocks stay the NumPy path's."""
         t = self.template
+        ph = self.physics
         sig = self.signals
         n = len(idx)
-        phi_d, phi_h, amp = sig.phases_and_amplitude(idx, time)
-        obs_h = sig.monitor_phase(idx, time)
-        ecg = sig.ecg_at(idx, time)
+        time = st[:, 0]
+        sig._extend(idx, time)
         resp, card = self._kc_motion
         rest, resp_scale, card_scale = self._kc_scales
         if t.sensing_latency_s > 0:
@@ -487,17 +492,23 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         scaled = np.empty(n)
         obs64 = np.empty((n, heart_kernel.OBS_SIZE))
         err = np.empty((n, 5))
-        stage = np.empty((n, 2), dtype=bool)
-        self._kernels[1](time, qpos, qvel, *self._kc_cols, phi_d, phi_h, amp, obs_h, ecg, resp, card, rest,
-                         resp_scale, card_scale, lat_q, lat_p, z, float(t.pose_noise_pos_m), float(t.pose_noise_rot),
-                         *self._kc_cull, *self._kc_ref, q_h, p_h, scaled, obs64, err, stage)
+        flags = np.empty((n, 4), dtype=bool)
+        phases = np.empty((n, 3))
+        br, bt = sig.breaths, sig.beats
+        self._kernels[1](idx, st, st[:, 1:1 + ph.nq], st[:, ph._qvel], *self._kc_cols, MAX_SPEED, br.a, br.size,
+                         br.k, bt.a, bt.size, bt.k, sig.beat_amplitudes.a, sig.peaks.a, sig.detections.a,
+                         sig.detections.k, sig.heart_period, sig.ecg_t, sig.ecg, resp, card, rest, resp_scale,
+                         card_scale, lat_q, lat_p, z, float(t.pose_noise_pos_m), float(t.pose_noise_rot),
+                         *self._kc_cull, *self._kc_bound[:4], *self._kc_ref, q_h, p_h, scaled, obs64, err, flags,
+                         phases)
         if t.privileged:
             obs64 = np.concatenate([obs64, *self._privileged(idx, time, q_h, p_h)], axis=1)
         obs = obs64.astype(np.float32)
         np.clip(obs, t.layout.low, t.layout.high, out=obs)
         errors = {"J_tran": err[:, 0], "J_rot": err[:, 1], "position_error_mm": err[:, 2],
                   "orientation_error_deg": err[:, 3]}
-        return q_h, p_h, phi_d, phi_h, obs_h, scaled, stage[:, 0], stage[:, 1], err[:, 4], obs, errors
+        return (q_h, p_h, phases[:, 0], phases[:, 1], phases[:, 2], scaled, flags[:, 2], flags[:, 3], flags[:, 0],
+                flags[:, 1], err[:, 4], obs, errors)
 
     def _unstable_rows(self, rows, t_end, reward, truncated, info) -> None:
         """The single env's ``_unstable_step``: the last valid observation and ``info``, truncated, flagged, the

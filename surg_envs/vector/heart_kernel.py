@@ -23,6 +23,9 @@ missing or fails to compile, :func:`kernels` returns None and the vector env kee
 
 from __future__ import annotations
 
+from surg_envs.physiology.ecg import MONITOR_PHASE_TOP as MONITOR_TOP
+from surg_envs.physiology.timing import CYCLE_PHASE_TOP as CYCLE_TOP
+
 __all__ = ["OBS_SIZE", "kernels"]
 
 #: the observation columns :func:`after_physics` writes (``beating_heart.OBS_BLOCKS``; privileged blocks follow)
@@ -94,43 +97,99 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
         out[0], out[1], out[2] = k * x, k * y, k * z
 
     @jit
-    def fourier(phi, scale, rot_cos, rot_sin, pos_cos, pos_sin, r, p):  # pragma: no cover - compiled
-        """PeriodicComponent.coords: x = sum_k a_k (cos(2 pi k phi) - 1) + b_k sin(2 pi k phi), times scale."""
+    def fourier(phi, scale, coef, r, p):  # pragma: no cover - compiled
+        """PeriodicComponent.coords: x = sum_k a_k (cos(2 pi k phi) - 1) + b_k sin(2 pi k phi), times scale
+        (``coef``: rot_cos, rot_sin, pos_cos, pos_sin stacked; sums over k in order, as NumPy's einsum)."""
         tp = 2.0 * np.pi * phi
         for j in range(3):
-            rc = 0.0
-            rs = 0.0
-            pc = 0.0
-            ps = 0.0
-            for k in range(rot_cos.shape[0]):
-                ang = tp * (k + 1)
-                c = math.cos(ang) - 1.0
-                s = math.sin(ang)
-                rc += c * rot_cos[k, j]
-                rs += s * rot_sin[k, j]
-                pc += c * pos_cos[k, j]
-                ps += s * pos_sin[k, j]
-            r[j] = (rc + rs) * scale
-            p[j] = (pc + ps) * scale
+            r[j] = 0.0
+            p[j] = 0.0
+        for j in range(3, 6):
+            r[j] = 0.0
+            p[j] = 0.0
+        for k in range(coef.shape[1]):
+            ang = tp * (k + 1)
+            c = math.cos(ang) - 1.0
+            s = math.sin(ang)
+            for j in range(3):
+                r[j] += c * coef[0, k, j]
+                r[3 + j] += s * coef[1, k, j]
+                p[j] += c * coef[2, k, j]
+                p[3 + j] += s * coef[3, k, j]
+        for j in range(3):
+            r[j] = (r[j] + r[3 + j]) * scale
+            p[j] = (p[j] + p[3 + j]) * scale
 
     @jit
-    def heart_pose(phi_d, phi_h, amp, resp, card, rest, resp_scale, card_scale, q, p):  # pragma: no cover
-        """Eq. 7: H_h^0 = H_d^0(phi_d) H_h^d(phi_h), q = q_d q_h, p = p_d + rest + R_d p_h (HeartMotionModel.pose)."""
-        r_d = np.empty(3)
-        p_d = np.empty(3)
-        r_h = np.empty(3)
-        p_h = np.empty(3)
-        fourier(phi_d, resp_scale, resp[0], resp[1], resp[2], resp[3], r_d, p_d)
-        fourier(phi_h, card_scale * amp, card[0], card[1], card[2], card[3], r_h, p_h)
-        q_d = np.empty(4)
-        q_c = np.empty(4)
+    def heart_pose(phi_d, phi_h, amp, resp, card, rest, resp_scale, card_scale, q, p, w):  # pragma: no cover
+        """Eq. 7: H_h^0 = H_d^0(phi_d) H_h^d(phi_h), q = q_d q_h, p = p_d + rest + R_d p_h (HeartMotionModel.pose);
+        ``w``: scratch of 40."""
+        r_d, p_d, r_h, p_h = w[0:6], w[6:12], w[12:18], w[18:24]
+        q_d, q_c = w[24:28], w[28:32]
+        fourier(phi_d, resp_scale, resp, r_d, p_d)
+        fourier(phi_h, card_scale * amp, card, r_h, p_h)
         quat_from_rotvec(r_d, q_d)
         quat_from_rotvec(r_h, q_c)
         quat_mul(q_d, q_c, q)
-        rd = np.empty((3, 3))
-        quat_to_mat(q_d, rd)
-        for i in range(3):
-            p[i] = (p_d[i] + rest[i]) + ((rd[i, 0] * p_h[0] + rd[i, 2] * p_h[2]) + rd[i, 1] * p_h[1])
+        n = math.sqrt(q_d[0] * q_d[0] + q_d[1] * q_d[1] + q_d[2] * q_d[2] + q_d[3] * q_d[3])
+        qw, x, y, z = q_d[0] / n, q_d[1] / n, q_d[2] / n, q_d[3] / n  # quat_to_mat's rows
+        h0, h1, h2 = p_h[0], p_h[1], p_h[2]
+        p[0] = (p_d[0] + rest[0]) + (((1 - 2 * (y * y + z * z)) * h0 + (2 * (x * z + qw * y)) * h2)
+                                     + (2 * (x * y - qw * z)) * h1)
+        p[1] = (p_d[1] + rest[1]) + (((2 * (x * y + qw * z)) * h0 + (2 * (y * z - qw * x)) * h2)
+                                     + (1 - 2 * (x * x + z * z)) * h1)
+        p[2] = (p_d[2] + rest[2]) + (((2 * (x * z - qw * y)) * h0 + (1 - 2 * (x * x + y * y)) * h2)
+                                     + (2 * (y * z + qw * x)) * h1)
+
+    @jit
+    def cycle(a, size, hint, i, t, keep):  # pragma: no cover - compiled
+        """BatchHeartSignals._cycle of row ``i``: (index, phase) of the cycle holding ``t`` (the hint first, else
+        padded_cycle_index: the count of starts <= t minus one, clipped to [0, size - 2]); ramp_phase."""
+        k = hint[i]
+        t0, t1 = a[i, k], a[i, k + 1]
+        if not (t0 <= t and t < t1):
+            c = 0
+            for m in range(a.shape[1]):
+                if a[i, m] <= t:
+                    c += 1
+            k = min(max(c - 1, 0), size[i] - 2)
+            t0, t1 = a[i, k], a[i, k + 1]
+            if keep:
+                hint[i] = k
+        return k, min(max((t - t0) / (t1 - t0), 0.0), CYCLE_TOP)
+
+    @jit
+    def monitor(peaks, det, hint, i, t, period):  # pragma: no cover - compiled
+        """BatchHeartSignals._monitor / ecg.monitor_phases of row ``i``: the ramp since the latest detected R peak
+        over the last RR interval (the nominal period before two), 0 before the first detection."""
+        k = hint[i]
+        seen = True if k < 0 else det[i, k] <= t
+        if not (seen and det[i, k + 1] > t):
+            c = 0
+            for m in range(det.shape[1]):
+                if det[i, m] <= t:
+                    c += 1
+            k = c - 1
+            hint[i] = k
+        if k < 0:
+            return 0.0
+        rr = peaks[i, k] - peaks[i, k - 1] if k >= 1 else period
+        return min(max((t - peaks[i, k]) / rr, 0.0), MONITOR_TOP)
+
+    @jit
+    def ecg_sample(ecg_t, ecg, i, t):  # pragma: no cover - compiled
+        """BatchHeartSignals.ecg_at of row ``i``: the latest sample at ``t`` (searchsorted right, minus one)."""
+        lo, hi = 0, ecg_t.shape[0]
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if ecg_t[mid] <= t:
+                lo = mid + 1
+            else:
+                hi = mid
+        j = min(lo - 1, ecg_t.shape[0] - 1)
+        if j < 0:
+            j += ecg_t.shape[0]
+        return ecg[i, j]
 
     @jit
     def motion_poses(phi_d, phi_h, amp, resp, card, rest, resp_scale, card_scale):  # pragma: no cover
@@ -138,8 +197,9 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
         n = phi_d.shape[0]
         q = np.empty((n, 4))
         p = np.empty((n, 3))
+        w = np.empty(40)
         for j in range(n):
-            heart_pose(phi_d[j], phi_h[j], amp[j], resp, card, rest, resp_scale, card_scale, q[j], p[j])
+            heart_pose(phi_d[j], phi_h[j], amp[j], resp, card, rest, resp_scale, card_scale, q[j], p[j], w)
         return q, p
 
     @jit
@@ -205,16 +265,20 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
         return clipped
 
     @jit
-    def after_physics(t, qpos, qvel, pos0, quat0, vel0, omega0, phi_d, phi_h, amp, obs_h, ecg, resp, card, rest,
-                      resp_scale, card_scale, lat_q, lat_p, z, noise_pos, noise_rot, cull, tip_pos, ell_pos, ell_rot,
-                      ell_size, fig4, deltas, e_mats, e_quats, k_p, k_rot, q_h, p_h, scaled, obs, err,
-                      stage):  # pragma: no cover - compiled
-        """Everything after the rollout but MuJoCo's collision call (module docstring). Outputs: ``q_h``, ``p_h``
-        (true heart pose), ``scaled`` (tip's ellipsoid norm), ``obs`` (float64, the non-privileged blocks),
-        ``err`` (J_tran, J_rot, position error mm, orientation error deg, delta), ``stage`` (turned, reduced).
-        ``lat_q``/``lat_p``: the delayed measured pose (zero rows: no latency); ``z``: the noise (zero columns:
-        none)."""
-        n = t.shape[0]
+    def after_physics(idx, st, qpos, qvel, pos0, quat0, vel0, omega0, max_speed, br_a, br_size, br_k, bt_a,
+                      bt_size, bt_k, amp_a, pk_a, det_a, det_k, period, ecg_t, ecg, resp, card, rest, resp_scale,
+                      card_scale, lat_q, lat_p, z, noise_pos, noise_rot, cull, tip_pos, ell_pos, ell_rot, ell_size,
+                      tip_radius, margin, pad, min_size, fig4, deltas, e_mats, e_quats, k_p, k_rot, q_h, p_h,
+                      scaled, obs, err, flags, phases):  # pragma: no cover - compiled
+        """Everything after the rollout but MuJoCo's collision call (module docstring), for the rows ``idx`` of the
+        signal arrays (``st``, ``qpos``, ``qvel``: their states). The schedule, monitor and ECG look-ups update
+        their hints (``br_k``, ``bt_k``, ``det_k``) as ``BatchHeartSignals`` does (the caller has extended the lazy
+        ECGs). Outputs: ``q_h``, ``p_h`` (true heart pose), ``scaled`` (the tip's ellipsoid norm), ``obs``
+        (float64, the non-privileged blocks), ``err`` (J_tran, J_rot, position error mm, orientation error deg,
+        delta), ``flags`` (turned, reduced, near the heart now: ``near_contact``, an invalid state: not finite or
+        a speed over ``max_speed``), ``phases`` (true phi_d, true phi_h, observed phi_h). ``lat_q``/``lat_p``:
+        the delayed measured pose (zero rows: no latency); ``z``: the noise (zero columns: none)."""
+        n = idx.shape[0]
         latency = lat_q.shape[0] > 0
         k = z.shape[1]
         r_t = np.empty((3, 3))
@@ -229,10 +293,29 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
         tmp = np.empty(4)
         pe = np.empty(3)
         rel = np.empty(4)
+        w = np.empty(40)
+        near_bound = 1.0 + (tip_radius + (margin + 0.0) + pad) / min_size
         for j in range(n):
+            row = idx[j]
+            tj = st[j, 0]
+            # the state's validity: finite, speeds below max_speed
+            bad = False
+            for c in range(st.shape[1]):
+                if not math.isfinite(st[j, c]):
+                    bad = True
+            if not bad:
+                for c in range(qvel.shape[1]):
+                    if abs(qvel[j, c]) > max_speed:
+                        bad = True
+            flags[j, 3] = bad
+            # the phases, the beat amplitude, the monitor's phase and the ECG sample at the new time
+            _, phi_d = cycle(br_a, br_size, br_k, row, tj, True)
+            kb, phi_h = cycle(bt_a, bt_size, bt_k, row, tj, True)
+            obs_h = monitor(pk_a, det_a, det_k, row, tj, period)
+            phases[j, 0], phases[j, 1], phases[j, 2] = phi_d, phi_h, obs_h
             pos = qpos[j, pos0:pos0 + 3]
             quat = qpos[j, quat0:quat0 + 4]
-            heart_pose(phi_d[j], phi_h[j], amp[j], resp, card, rest, resp_scale, card_scale, q_h[j], p_h[j])
+            heart_pose(phi_d, phi_h, amp_a[row, kb], resp, card, rest, resp_scale, card_scale, q_h[j], p_h[j], w)
             quat_to_mat(quat, r_t)
             quat_to_mat(q_h[j], r_h)
             if cull:  # ellipsoid_norm of the tip centre against the myocardium
@@ -251,9 +334,10 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
                 scaled[j] = math.sqrt(acc)
             else:
                 scaled[j] = -np.inf
-            turned = fig4 and t[j] >= 7.0 - 1e-9
-            reduced = fig4 and t[j] >= 14.0 - 1e-9
-            stage[j, 0], stage[j, 1] = turned, reduced
+            flags[j, 2] = scaled[j] <= near_bound
+            turned = fig4 and tj >= 7.0 - 1e-9
+            reduced = fig4 and tj >= 14.0 - 1e-9
+            flags[j, 0], flags[j, 1] = turned, reduced
             delta = deltas[1] if reduced else deltas[0]
             e = e_mats[1] if turned else e_mats[0]
             e_q = e_quats[1] if turned else e_quats[0]
@@ -286,11 +370,11 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
             tool_twist(r_t, pos, qvel[j, omega0:omega0 + 3], qvel[j, vel0:vel0 + 3], o[14:20])
             o[20] = delta
             o[21:25] = e_q
-            o[25] = math.sin(2 * math.pi * phi_d[j])
-            o[26] = math.cos(2 * math.pi * phi_d[j])
-            o[27] = math.sin(2 * math.pi * obs_h[j])
-            o[28] = math.cos(2 * math.pi * obs_h[j])
-            o[29] = ecg[j]
+            o[25] = math.sin(2 * math.pi * phi_d)
+            o[26] = math.cos(2 * math.pi * phi_d)
+            o[27] = math.sin(2 * math.pi * obs_h)
+            o[28] = math.cos(2 * math.pi * obs_h)
+            o[29] = ecg_sample(ecg_t, ecg, row, tj)
             # relative errors of Eq. 12 from the measured pose (relative_pose, position_error, rotation_error)
             for i in range(3):
                 for c in range(3):
