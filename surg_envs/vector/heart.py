@@ -50,6 +50,7 @@ CONTROL = int(_ST.mjSTATE_QFRC_APPLIED) | int(_ST.mjSTATE_MOCAP_POS) | int(_ST.m
 #: slack of the contact bound (m): far above the collision routines' tolerances, far below the tip's 2 mm
 NEAR_PAD_M = 2e-4
 _EMPTY4, _EMPTY3 = np.zeros((0, 4)), np.zeros((0, 3))
+_REASONS = np.array(["", "collision", "runaway", "horizon"], dtype=object)
 
 
 def collision_pairs(model: mujoco.MjModel) -> list[tuple[int, int]]:
@@ -147,6 +148,9 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self._weights = t.rewards.weights
         #: the compiled step (``vector/heart_kernel.py``), None for the NumPy path
         self._kernels = heart_kernel.kernels() if compiled else None
+        names = ("position", "orientation", "termination")
+        self._kc_outcome = self._kernels is not None and tuple(self._weights) == names
+        self._kc_weights = np.array([float(self._weights[k]) for k in names]) if self._kc_outcome else None
         if self._kernels is not None:
             self._setup_kernel_args()
         del ph
@@ -345,17 +349,10 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         ncon = self._contacts(idx, st[:, 1:1 + ph.nq], q_h, p_h, near_now)
         changed = (delta != self._deltas[self.reduced[idx].astype(int)]) | (turned != self.turned[idx])
         # terminations, reward
-        collision = ncon > 0
-        runaway = ~collision & (err["position_error_mm"] * 1e-3 > t.runaway_distance)
-        term = collision | runaway
-        remaining = np.where(term, hm.remaining_steps(t.horizon_s, time, t.control_dt), 0.0)
-        terms = hm.reward_terms(t.reward_form, err["J_tran"], err["J_rot"], remaining, t.j_runaway)
-        r = t.rewards.combine_batch(terms)
-        # the single env's order: a MuJoCo instability first; an invalid state unless the env terminated itself;
-        # then a non-finite observation or reward
-        bad = ~stable | (invalid & ~term) | ~np.isfinite(obs).all(axis=1) | ~np.isfinite(r)
+        out = (self._outcome_compiled if self._kc_outcome else self._outcome_numpy)(idx, ncon, stable, invalid, time,
+                                                                                    err, obs)
+        r, terms, collision, runaway, term, bad, horizon = out
         ok = ~bad
-        horizon = ok & ~term & (self.steps[idx] >= self._horizon_steps)
         # commit the rows that stepped validly (all of them, the usual case, by plain slices)
         if ok.all() and len(idx) == self.num_envs:
             good, sel = slice(None), slice(None)
@@ -370,8 +367,8 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         terminated[good] = term[sel]
         truncated[good] = horizon[sel]
         if term.any() or horizon.any():
-            reasons = np.where(collision, "collision", np.where(runaway, "runaway", np.where(horizon, "horizon", "")))
-            info["termination_reason"][good] = reasons[sel]
+            code = np.where(collision, 1, np.where(runaway, 2, np.where(horizon, 3, 0)))
+            info["termination_reason"][good] = _REASONS[code[sel]]
         else:
             info["termination_reason"][good] = ""
         rows = {"position_error_mm": err["position_error_mm"], "orientation_error_deg": err["orientation_error_deg"],
@@ -385,9 +382,37 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         info["unstable_reason"][good] = ""
         info["n_clipped_actions"][good] = self.n_clipped[good]
         for name, v in terms.items():
-            info["reward_terms"][name][good] = np.broadcast_to(v, ok.shape)[sel]
+            info["reward_terms"][name][good] = v[sel]
         if bad.any():
             self._unstable_rows(idx[bad], t_before[bad] + t.control_dt, reward, truncated, info)
+
+    def _outcome_numpy(self, idx, ncon, stable, invalid, time, err, obs) -> tuple:
+        """Terminations and reward (NumPy): ``(reward, terms, collision, runaway, terminated, bad, horizon)``; the
+        single env's order: a MuJoCo instability first, an invalid state unless the env terminated itself, then
+        a non-finite observation or reward."""
+        t = self.template
+        collision = ncon > 0
+        runaway = ~collision & (err["position_error_mm"] * 1e-3 > t.runaway_distance)
+        term = collision | runaway
+        remaining = np.where(term, hm.remaining_steps(t.horizon_s, time, t.control_dt), 0.0)
+        terms = hm.reward_terms(t.reward_form, err["J_tran"], err["J_rot"], remaining, t.j_runaway)
+        terms = {k: np.broadcast_to(v, term.shape) for k, v in terms.items()}
+        r = t.rewards.combine_batch(terms)
+        bad = ~stable | (invalid & ~term) | ~np.isfinite(obs).all(axis=1) | ~np.isfinite(r)
+        horizon = ~bad & ~term & (self.steps[idx] >= self._horizon_steps)
+        return r, terms, collision, runaway, term, bad, horizon
+
+    def _outcome_compiled(self, idx, ncon, stable, invalid, time, err, obs) -> tuple:
+        """:meth:`_outcome_numpy` by the compiled kernel (``heart_kernel.outcome``)."""
+        t = self.template
+        n = len(idx)
+        reward, terms, flags = np.empty(n), np.empty((n, 3)), np.empty((n, 5), dtype=bool)
+        self._kernels[3](ncon, stable, invalid, err["J_tran"], err["J_rot"], err["position_error_mm"], time, self.steps[idx], self._horizon_steps, t.runaway_distance,
+                         t.horizon_s, t.control_dt, t.reward_form == "log", t.j_runaway, self._kc_weights, obs,
+                         reward, terms, flags)
+        names = ("position", "orientation", "termination")
+        return (reward, {k: terms[:, c] for c, k in enumerate(names)}, flags[:, 0], flags[:, 1], flags[:, 2],
+                flags[:, 3], flags[:, 4])
 
     def _act_numpy(self, idx, a, qpos, qvel) -> np.ndarray:
         """The action's applied force (Eq. 20) into the controls and the rows that may touch the heart during the

@@ -36,7 +36,7 @@ _failed = False
 
 
 def kernels():
-    """``(before_physics, after_physics, motion_poses)`` (compiled on their first call), or None without Numba (the
+    """``(before_physics, after_physics, motion_poses, outcome)`` (compiled on their first call), or None without Numba (the
     NumPy path then runs)."""
     global _kernels, _failed
     if _kernels is None and not _failed:
@@ -408,4 +408,47 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
             err[j, 3] = math.degrees(math.acos(cos_angle))
             err[j, 4] = delta
 
-    return before_physics, after_physics, motion_poses
+    @jit
+    def remaining_steps(horizon_s, t, control_dt):  # pragma: no cover - compiled; reward_terms.remaining_steps
+        """max(0, round((horizon_s - t) / control_dt)), rounding half to even as np.round."""
+        x = (horizon_s - t) / control_dt
+        f = math.floor(x)
+        d = x - f  # exact
+        if d > 0.5 or (d == 0.5 and f % 2.0 != 0.0):
+            f += 1.0
+        return max(0.0, f)
+
+    @jit
+    def outcome(ncon, stable, invalid, j_tran, j_rot, err_mm, t, steps, horizon_steps, runaway_distance, horizon_s, control_dt,
+                log_form, j_runaway, weights, obs, reward, terms, flags):  # pragma: no cover - compiled
+        """The step's ends and reward (``BeatingHeartVectorEnv._outcome_numpy``): collision (``ncon > 0``), runaway
+        (the position error beyond ``runaway_distance``), the terms of ``heart_math.reward_terms`` (``log_form``:
+        ``log1p`` of each J and ``remaining * log1p(J_runaway)``, else the J and ``remaining * J_runaway``;
+        ``remaining`` the control steps left on a terminating step) and their weighted sum in the weights' order
+        (position, orientation, termination); ``bad``: a MuJoCo instability, an invalid state unless the env
+        terminated itself, a non-finite observation or reward; the horizon. Outputs: ``reward``, ``terms``
+        ``(n, 3)``, ``flags`` (collision, runaway, terminated, bad, horizon)."""
+        j_term = math.log1p(j_runaway) if log_form else j_runaway
+        for j in range(ncon.shape[0]):
+            collision = ncon[j] > 0
+            runaway = (not collision) and err_mm[j] * 1e-3 > runaway_distance
+            term = collision or runaway
+            remaining = remaining_steps(horizon_s, t[j], control_dt) if term else 0.0
+            if log_form:
+                terms[j, 0] = math.log1p(j_tran[j])
+                terms[j, 1] = math.log1p(j_rot[j])
+            else:
+                terms[j, 0] = j_tran[j]
+                terms[j, 1] = j_rot[j]
+            terms[j, 2] = remaining * j_term
+            r = (weights[0] * terms[j, 0] + weights[1] * terms[j, 1]) + weights[2] * terms[j, 2]
+            reward[j] = r
+            finite = math.isfinite(r)
+            for c in range(obs.shape[1]):
+                if not math.isfinite(obs[j, c]):
+                    finite = False
+            bad = (not stable[j]) or (invalid[j] and not term) or not finite
+            flags[j, 0], flags[j, 1], flags[j, 2], flags[j, 3] = collision, runaway, term, bad
+            flags[j, 4] = (not bad) and (not term) and steps[j] >= horizon_steps
+
+    return before_physics, after_physics, motion_poses, outcome
