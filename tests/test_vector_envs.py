@@ -209,3 +209,110 @@ def test_every_id_vectorizes_steps_autoresets_and_reproduces_its_seeds(env_id):
     b, _, _ = run()
     assert ends >= n and resets >= n
     np.testing.assert_array_equal(a, b)
+
+
+# --- the native heart env's compiled step (surg_envs/vector/heart_kernel.py) against its NumPy path ---------------
+HEART_INFO = ("J", "J_tran", "J_rot", "position_error_mm", "orientation_error_deg", "time_s", "true_cardiac_phase",
+              "observed_cardiac_phase", "true_ventilator_phase", "delta_m", "is_success", "reference_changed",
+              "n_clipped_actions", "true_heart_pos", "sim_unstable")
+HEART_KERNEL_CASES = [
+    ("SurgEnvs/BeatingHeart-v0", {"horizon_s": 15.0, "reference_schedule": "fig4",
+                                  "reward_weights": {"orientation": -2.5, "termination": -0.5}}),
+    ("SurgEnvs/BeatingHeart-v1", {"horizon_s": 0.5, "action_mode": "twist", "pose_noise_pos_m": 0.001,
+                                  "pose_noise_rot_deg": 1.0, "arrhythmia": True}),
+    ("SurgEnvs/BeatingHeart-v2", {"horizon_s": 0.6, "privileged": True, "sensing_latency_s": 0.03}),
+    ("SurgEnvs/BeatingHeart-v3", {"horizon_s": 0.5, "pose_noise_rot_deg": 2.0}),
+]
+
+
+def _heart_kernel_or_skip():
+    from surg_envs.vector import heart_kernel
+
+    if heart_kernel.kernels() is None:
+        pytest.skip("numba unavailable: the native heart env runs its NumPy path only")
+    return heart_kernel
+
+
+def _heart_run(env_id, kwargs, actions, compiled, seed=11, fig4_jump=False):
+    from surg_envs.vector.heart import BeatingHeartVectorEnv
+
+    venv = BeatingHeartVectorEnv(actions.shape[1], compiled=compiled, **{**entry(env_id).kwargs, **kwargs})
+    assert (venv._kernels is not None) == compiled
+    obs, _ = venv.reset(seed=seed)
+    got = {k: [] for k in ("obs", "reward", "terminated", "truncated", "reason", *HEART_INFO)}
+    got["obs"].append(obs)
+    for step, a in enumerate(actions):
+        if fig4_jump and step == 20:  # move the clocks past the fig. 4 stages (7 s, 14 s) without 1,400 steps
+            venv.physics.state[:, 0] += 13.9
+        obs, r, te, tr, info = venv.step(a)
+        for k, v in zip(("obs", "reward", "terminated", "truncated", "reason"),
+                        (obs, r, te, tr, info["termination_reason"])):
+            got[k].append(v)
+        for k in HEART_INFO:
+            got[k].append(info[k])
+    venv.close()
+    return {k: np.asarray(v) for k, v in got.items()}
+
+
+@pytest.mark.parametrize("env_id,kwargs", HEART_KERNEL_CASES)
+def test_heart_compiled_step_matches_numpy_path(env_id, kwargs):
+    """The compiled step (Numba kernels) and the NumPy path give the same trajectories to 1e-9 (observations,
+    rewards, every info number), flags and end reasons exactly: 250 steps of 4 envs, random out-of-range actions
+    half of the time (collisions, runaways, resets), noise, latency, privileged blocks, twist mode, fig. 4."""
+    _heart_kernel_or_skip()
+    rng = np.random.default_rng(5)
+    actions = rng.uniform(-1.5, 1.5, (250, 4, 6)) * (rng.uniform(size=(250, 4, 1)) < 0.5)
+    jump = kwargs.get("reference_schedule") == "fig4"
+    want = _heart_run(env_id, kwargs, actions, False, fig4_jump=jump)
+    got = _heart_run(env_id, kwargs, actions, True, fig4_jump=jump)
+    for k in ("terminated", "truncated", "reason", "is_success", "reference_changed", "n_clipped_actions",
+              "sim_unstable"):
+        np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+    np.testing.assert_allclose(got["obs"], want["obs"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got["reward"], want["reward"], rtol=1e-12, atol=1e-9)
+    for k in HEART_INFO:
+        np.testing.assert_allclose(got[k].astype(float), want[k].astype(float), rtol=1e-12, atol=1e-9, err_msg=k)
+    assert (want["terminated"] | want["truncated"]).sum() >= 4
+    if kwargs.get("action_mode") != "twist":  # the velocity loop rarely crashes
+        assert want["terminated"].sum() >= 10 and "collision" in want["reason"] and "runaway" in want["reason"]
+    if jump:
+        assert want["reference_changed"].any() and (want["delta_m"] != want["delta_m"][0, 0]).any()
+
+
+def test_heart_motion_kernel_matches_the_motion_model():
+    """``heart_kernel``'s Eq. 7 (``motion_poses``) equals ``HeartMotionModel.pose`` to 1e-15 on random phases and
+    beat amplitudes (scaled components included)."""
+    hk = _heart_kernel_or_skip()
+    from surg_envs.physiology.heart_motion import HeartMotionModel
+
+    model = HeartMotionModel(rest_position=(0.01, -0.02, 0.1), respiration_scale=1.7, cardiac_scale=0.6)
+    rng = np.random.default_rng(3)
+    phi_d, phi_h, amp = rng.uniform(0, 1, 500), rng.uniform(0, 1, 500), rng.uniform(0.4, 1.6, 500)
+    phi_d[:3], phi_h[:3] = 0.0, [0.0, 1.0 - 1e-12, 0.5]
+    coef = [np.ascontiguousarray(np.stack([c.rot_cos, c.rot_sin, c.pos_cos, c.pos_sin]))
+            for c in (model.respiratory, model.cardiac)]
+    q, p = hk.kernels()[2](phi_d, phi_h, amp, *coef, model.rest_position, model.respiration_scale,
+                           model.cardiac_scale)
+    q_ref, p_ref = model.pose(phi_d, phi_h, amp)
+    np.testing.assert_allclose(q, q_ref, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(p, p_ref, rtol=0, atol=1e-15)
+
+
+def test_heart_numpy_path_runs_without_numba(monkeypatch):
+    """Where the kernels cannot be compiled (no Numba), the native heart env takes its NumPy path, the same
+    trajectory as the single env; ``compiled`` is validated with a one-line error naming it."""
+    from surg_envs.vector import heart_kernel
+    from surg_envs.vector.heart import BeatingHeartVectorEnv
+
+    monkeypatch.setattr(heart_kernel, "_kernels", None)
+    monkeypatch.setattr(heart_kernel, "_failed", True)
+    actions = np.random.default_rng(2).uniform(-1.3, 1.3, (60, 2, 6))
+    venv, got = vector_trajectory("SurgEnvs/BeatingHeart-v2", {"horizon_s": 0.3}, 4, actions, ("J",))
+    assert venv._kernels is None
+    venv.close()
+    want = single_trajectories("SurgEnvs/BeatingHeart-v2", {"horizon_s": 0.3}, [4, 5], actions, ("J",))
+    for i in range(2):
+        np.testing.assert_allclose(got["obs"][:, i], want[i]["obs"], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(got["reward"][:, i], want[i]["reward"], rtol=1e-12, atol=1e-9)
+    with pytest.raises(ValueError, match="compiled"):
+        BeatingHeartVectorEnv(2, compiled="yes")
