@@ -316,3 +316,24 @@ def test_heart_numpy_path_runs_without_numba(monkeypatch):
         np.testing.assert_allclose(got["reward"][:, i], want[i]["reward"], rtol=1e-12, atol=1e-9)
     with pytest.raises(ValueError, match="compiled"):
         BeatingHeartVectorEnv(2, compiled="yes")
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_heart_runaway_speed_ends_as_unstable(compiled):
+    """A state whose speed exceeds MAX_SPEED ends that env as unstable (truncated, ``sim_unstable``, last valid
+    observation) in both paths; the other envs step on."""
+    if compiled:
+        _heart_kernel_or_skip()
+    from surg_envs.envs.mujoco_env import MAX_SPEED
+    from surg_envs.vector.heart import BeatingHeartVectorEnv
+
+    venv = BeatingHeartVectorEnv(3, compiled=compiled, horizon_s=0.5)
+    obs0, _ = venv.reset(seed=1)
+    ph = venv.physics
+    ph.state[1, ph._qvel.start + 3] = 3 * MAX_SPEED  # angular speed of env 1's tool
+    obs, r, te, tr, info = venv.step(np.zeros((3, 6)))
+    venv.close()
+    assert info["sim_unstable"].tolist() == [False, True, False]
+    assert tr.tolist() == [False, True, False] and not te.any()
+    np.testing.assert_array_equal(obs[1], obs0[1])
+    assert not np.array_equal(obs[0], obs0[0]) and np.isfinite(r).all()
