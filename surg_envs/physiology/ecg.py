@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from surg_envs.physiology import ecg_kernel
 from surg_envs.physiology.timing import CycleSchedule, ramp_phase
 
 #: the largest phase the monitor reports
@@ -167,10 +168,21 @@ class RPeakDetector:
         self._peaks: list[int] = []
         self.peaks = np.zeros(0, dtype=int)
 
+    #: run the compiled detector (``physiology/ecg_kernel.py``: the same peaks) where Numba is available
+    compiled = True
+
     def update(self, n: int) -> None:
         x, w = self.x, self.n_win
         i0, i1 = self._next, min(int(n), x.size) - 1  # candidates [i0, i1): x[i + 1] is known
         if i1 <= i0:
+            return
+        kernel = ecg_kernel.detector() if self.compiled else None
+        if kernel is not None:
+            new, self._last = kernel(x, i0, i1, w, self.refractory, float(self.rel_threshold), self._last)
+            self._next = i1
+            if new.size:
+                self._peaks.extend(new.tolist())
+                self.peaks = np.array(self._peaks, dtype=int)
             return
         s = max(0, i0 - w + 1)  # from here the trailing windows of the candidates are exact
         seg = x[s:i1]

@@ -1,0 +1,43 @@
+"""The compiled R-peak detector (``surg_envs/physiology/ecg_kernel.py``) finds exactly the NumPy detector's peaks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from surg_envs.physiology import ecg_kernel
+from surg_envs.physiology.ecg import RPeakDetector, SimulatedEcg
+from surg_envs.physiology.timing import random_schedule
+
+
+def _peaks(x, fs, compiled, blocks, monkeypatch, **kw):
+    monkeypatch.setattr(RPeakDetector, "compiled", compiled)
+    det = RPeakDetector(x, fs, **kw)
+    for n in blocks:
+        det.update(n)
+    return det.peaks.copy(), det._last, det._next
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compiled_detector_equals_numpy_in_any_blocks(seed, monkeypatch):
+    """On simulated ECGs (arrhythmic schedules, noise) and on plain noise, updated in random blocks: the same peaks,
+    the same refractory state and the same next candidate as the NumPy path."""
+    if ecg_kernel.detector() is None:
+        pytest.skip("numba unavailable")
+    rng = np.random.default_rng(seed)
+    beats = random_schedule(rng, 0.8, -4.0, 26.0, 0.1, 0.05, 0.1, premature_prob=0.1)
+    monkeypatch.setattr(RPeakDetector, "compiled", False)
+    sim = SimulatedEcg(beats, -3.0, 23.0, 500.0, rng, 0.02)
+    x = sim.samples().copy()
+    noise = rng.standard_normal(3000)
+    for sig, fs, kw in ((x, 500.0, {}), (noise, 100.0, {"refractory_s": 0.05, "window_s": 0.3}),
+                        (x[:700], 500.0, {})):
+        cuts = np.sort(rng.integers(0, sig.size + 5, 6))
+        blocks = [*cuts.tolist(), sig.size]
+        want = _peaks(sig, fs, False, blocks, monkeypatch, **kw)
+        got = _peaks(sig, fs, True, blocks, monkeypatch, **kw)
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1:] == want[1:]
+        one = _peaks(sig, fs, True, [sig.size], monkeypatch, **kw)
+        np.testing.assert_array_equal(one[0], want[0])
+    assert _peaks(x, 500.0, True, [x.size], monkeypatch)[0].size > 20
