@@ -20,7 +20,8 @@ def _peaks(x, fs, compiled, blocks, monkeypatch, **kw):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_compiled_detector_equals_numpy_in_any_blocks(seed, monkeypatch):
-    """On simulated ECGs (arrhythmic schedules, noise) and on plain noise, updated in random blocks: the same peaks,
+    """On simulated ECGs (arrhythmic schedules, noise; quantised, with ties) and on plain noise, updated in random
+    blocks: the same peaks,
     the same refractory state and the same next candidate as the NumPy path."""
     if ecg_kernel.detector() is None:
         pytest.skip("numba unavailable")
@@ -31,7 +32,7 @@ def test_compiled_detector_equals_numpy_in_any_blocks(seed, monkeypatch):
     x = sim.samples().copy()
     noise = rng.standard_normal(3000)
     for sig, fs, kw in ((x, 500.0, {}), (noise, 100.0, {"refractory_s": 0.05, "window_s": 0.3}),
-                        (x[:700], 500.0, {})):
+                        (x[:700], 500.0, {}), (np.round(x, 1), 500.0, {})):  # quantised: plateaus, ties
         cuts = np.sort(rng.integers(0, sig.size + 5, 6))
         blocks = [*cuts.tolist(), sig.size]
         want = _peaks(sig, fs, False, blocks, monkeypatch, **kw)
