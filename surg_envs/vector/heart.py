@@ -1,13 +1,16 @@
-"""Native vector env of SurgEnvs/BeatingHeart-v0/-v1/-v2: N envs, one ``mujoco.rollout`` call per control step.
+"""Native vector env of SurgEnvs/BeatingHeart-v0 to -v3: N envs, one ``mujoco.rollout`` call per control step.
 
 The physics of all N tools advances in one :class:`~surg_envs.vector.batch_physics.BatchPhysics` call whose
 per-step inputs are each env's applied generalised force (Eq. 20's force for the commanded spatial acceleration)
 and its heart's mocap pose. The heart motion (Eq. 7), the phases, the ECG, the observation, the Eq. 12 cost and
-reward, the reference schedule and the terminations are NumPy over the batch, with the functions the single env
-calls (``surg_envs/envs/heart_math.py``, ``surg_envs/models/heart.py``, ``surg_envs/physiology/batch_signals.py``).
+reward, the reference schedule and the terminations are computed over the batch by three compiled kernels
+(``surg_envs/vector/heart_kernel.py``, Numba: the action's force before the rollout, the observation and Eq. 12
+after it, the ends and reward after the contact count), which mirror the functions the single env calls; the
+NumPy path (``compiled=False``, or where Numba is unavailable) calls those functions themselves
+(``surg_envs/envs/heart_math.py``, ``surg_envs/models/heart.py``, ``surg_envs/physiology/batch_signals.py``).
 Per-env Python in a step: the MuJoCo collision call (``mj_kinematics`` + ``mj_collision``, as the single env's
-``update_contacts``) for the envs whose tool tip is near the heart: a conservative NumPy bound (tip sphere against the myocardium ellipsoid grown
-by the tip radius, :func:`near_contact`) proves ``ncon = 0`` for the others. Each env's observation noise comes
+``update_contacts``) for the envs whose tool tip is near the heart: a conservative bound (tip sphere against the
+myocardium ellipsoid grown by the tip radius, :func:`near_contact`) proves ``ncon = 0`` for the others. Each env's observation noise comes
 from its own generator (per-env seeding) in blocks of steps (``vector/base.py: NoiseBlocks``), one gather a step.
 
 Resets run the single env's code (a template :class:`BeatingHeartEnv` built with the same kwargs, so it validates
@@ -87,7 +90,8 @@ def _norm(x: np.ndarray) -> np.ndarray:
 class BeatingHeartVectorEnv(NativeVectorEnv):
     """``num_envs`` BeatingHeart envs stepped together (module docstring). Same semantics as ``SyncVectorEnv`` over
     the single env (autoreset modes, ``info`` batching, env ``i`` seeded with ``seed + i``, the same kwarg and
-    action errors, the same trajectories). Args: ``num_envs``, ``nthread``, ``autoreset_mode`` and the single
+    action errors, the same trajectories). Args: ``num_envs``, ``nthread``, ``autoreset_mode``, ``compiled``
+    (default True: the Numba kernels of ``heart_kernel.py`` where available; False: the NumPy path) and the single
     env's kwargs (synthetic inputs only; see :func:`make_beating_heart_vector_env`)."""
 
     def __init__(self, num_envs: int = 1, *, nthread: int | None = None, autoreset_mode="next_step",
@@ -178,10 +182,12 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
                            np.asarray(t.physics.tool_inertia, dtype=float),
                            0.0 if c is None else c["arm"], float(t.control_dt))
         self._kc_ref = (t.reference_schedule == "fig4", self._deltas.astype(float),
-                        np.ascontiguousarray(self._e_mats, dtype=float), np.ascontiguousarray(self._e_quats, dtype=float),
+                        np.ascontiguousarray(self._e_mats, dtype=float),
+                        np.ascontiguousarray(self._e_quats, dtype=float),
                         float(K_P), np.ascontiguousarray(np.broadcast_to(np.asarray(t._k_rot, dtype=float), 3)))
         names = [b.name for b in OBS_BLOCKS]
-        if sum(b.size for b in OBS_BLOCKS) != heart_kernel.OBS_SIZE or [b.name for b in t.layout.blocks[:len(names)]] != names:
+        if (sum(b.size for b in OBS_BLOCKS) != heart_kernel.OBS_SIZE
+                or [b.name for b in t.layout.blocks[:len(names)]] != names):
             raise RuntimeError("the compiled step's observation blocks differ from beating_heart.OBS_BLOCKS")
 
     # ------------------------------------------------------------ contacts
@@ -407,7 +413,8 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         t = self.template
         n = len(idx)
         reward, terms, flags = np.empty(n), np.empty((n, 3)), np.empty((n, 5), dtype=bool)
-        self._kernels[3](ncon, stable, invalid, err["J_tran"], err["J_rot"], err["position_error_mm"], time, self.steps[idx], self._horizon_steps, t.runaway_distance,
+        self._kernels[3](ncon, stable, invalid, err["J_tran"], err["J_rot"], err["position_error_mm"], time,
+                         self.steps[idx], self._horizon_steps, t.runaway_distance,
                          t.horizon_s, t.control_dt, t.reward_form == "log", t.j_runaway, self._kc_weights, obs,
                          reward, terms, flags)
         names = ("position", "orientation", "termination")

@@ -1,24 +1,31 @@
 """Compiled per-step maths of the native BeatingHeart vector env (Numba): the batch's bookkeeping around the rollout
-in two passes over the rows instead of ~150 small NumPy calls.
+in three passes over the rows instead of ~150 small NumPy calls.
 
 :func:`before_physics` is the action mapping: the clip and its count, the commanded spatial acceleration
 (``acceleration`` mode: the scaled action; ``twist`` mode: ``twist_gain (a v_max - T_r)``), Eq. 20's generalised force
 (``models/heart.py: spatial_acceleration_force``) and the contact bound's travel of the coming step
 (``vector/heart.py: BeatingHeartVectorEnv._travel`` and ``near_contact``).
 
-:func:`after_physics` is everything after the rollout that does not call MuJoCo: the heart pose of Eq. 7 at the
-new time (``physiology/heart_motion.py: HeartMotionModel.pose``: the Fourier coordinates of both components, their
-quaternions and the group product), the tip's ellipsoid distance (``vector/heart.py: ellipsoid_norm``), the
-reference stage (``heart_math.reference_stage``), the measured pose (noise, ``quat_from_rotvec`` then
-``quat_mul``), the observation blocks (relative errors of Eq. 11-12: ``heart_math.relative_pose``,
-``position_error``, ``rotation_error``; ``models/heart.py: tool_twist``) and Eq. 12 against the true pose
-(``heart_math.pose_errors``: ``J_tran``, ``J_rot``, the errors in mm and deg).
+:func:`after_physics` is everything after the rollout that does not call MuJoCo or draw: the state's validity (finite,
+speeds under ``MAX_SPEED``), the breath and beat cycle look-ups and the monitor's phase from the detected R peaks
+(``physiology/batch_signals.py: BatchHeartSignals._cycle``, ``_monitor``, ``ecg.monitor_phases``: the same hints,
+the same exact fallback count), the ECG sample (``ecg_at``), the heart pose of Eq. 7 at the new time
+(``physiology/heart_motion.py: HeartMotionModel.pose``: the Fourier coordinates of both components, their
+quaternions and the group product), the tip's ellipsoid distance and the contact bound (``vector/heart.py:
+ellipsoid_norm``, ``near_contact``), the reference stage (``heart_math.reference_stage``), the measured pose
+(noise: ``quat_from_rotvec`` then ``quat_mul``), the observation blocks (relative errors of Eq. 11-12:
+``heart_math.relative_pose``, ``position_error``, ``rotation_error``; ``models/heart.py: tool_twist``) and Eq. 12
+against the true pose (``heart_math.pose_errors``: ``J_tran``, ``J_rot``, the errors in mm and deg).
+
+:func:`outcome` is the step's ends and reward once MuJoCo has counted the contacts: collision, runaway, the reward
+terms of ``heart_math.reward_terms`` (both forms) and their weighted sum, the validity order of the single env.
 
 The functions mirror those NumPy references operation by operation (the same formulas, sums in the same order, no
-fast-math), but the sines, cosines and arc functions are libm's rather than NumPy's, so results can differ from the
-NumPy path in the last bit; ``tests/test_vector_envs.py`` holds the two paths and the single env within 1e-9 of
-each other. Compiled on first use (a few seconds, once per process, nothing written to disk); where Numba is
-missing or fails to compile, :func:`kernels` returns None and the vector env keeps its NumPy path.
+fast-math), but the sines, cosines, logarithms and arc functions are libm's rather than NumPy's, so results can
+differ from the NumPy path in the last bit; ``tests/test_vector_envs.py`` holds the two paths within 1e-9 of each
+other and ``tests/test_vector_heart.py`` the compiled one within 1e-9 of the single env. Compiled on first use (a
+few seconds, once per process, nothing written to disk); where Numba is missing or fails to compile,
+:func:`kernels` returns None and the vector env keeps its NumPy path (``compiled=False`` asks for it).
 """
 
 from __future__ import annotations
@@ -36,8 +43,8 @@ _failed = False
 
 
 def kernels():
-    """``(before_physics, after_physics, motion_poses, outcome)`` (compiled on their first call), or None without Numba (the
-    NumPy path then runs)."""
+    """``(before_physics, after_physics, motion_poses, outcome)`` (compiled on their first call), or None without
+    Numba (the NumPy path then runs)."""
     global _kernels, _failed
     if _kernels is None and not _failed:
         try:
@@ -419,8 +426,8 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
         return max(0.0, f)
 
     @jit
-    def outcome(ncon, stable, invalid, j_tran, j_rot, err_mm, t, steps, horizon_steps, runaway_distance, horizon_s, control_dt,
-                log_form, j_runaway, weights, obs, reward, terms, flags):  # pragma: no cover - compiled
+    def outcome(ncon, stable, invalid, j_tran, j_rot, err_mm, t, steps, horizon_steps, runaway_distance, horizon_s,
+                control_dt, log_form, j_runaway, weights, obs, reward, terms, flags):  # pragma: no cover - compiled
         """The step's ends and reward (``BeatingHeartVectorEnv._outcome_numpy``): collision (``ncon > 0``), runaway
         (the position error beyond ``runaway_distance``), the terms of ``heart_math.reward_terms`` (``log_form``:
         ``log1p`` of each J and ``remaining * log1p(J_runaway)``, else the J and ``remaining * J_runaway``;
