@@ -349,12 +349,11 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
             e = e_mats[1] if turned else e_mats[0]
             e_q = e_quats[1] if turned else e_quats[0]
             # the measured pose: latency, then position and rotation noise
-            if latency:
-                q_m[:] = lat_q[j]
-                p_m[:] = lat_p[j]
-            else:
-                q_m[:] = q_h[j]
-                p_m[:] = p_h[j]
+            # (element loops, not slice assignments: those cost Numba seconds of compile time each)
+            for i in range(4):
+                q_m[i] = lat_q[j, i] if latency else q_h[j, i]
+            for i in range(3):
+                p_m[i] = lat_p[j, i] if latency else p_h[j, i]
             if noise_pos > 0:
                 for i in range(3):
                     p_m[i] = p_m[i] + noise_pos * z[j, i]
@@ -363,20 +362,23 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
                     rv[i] = noise_rot * z[j, k - 3 + i]
                 quat_from_rotvec(rv, dq)
                 quat_mul(dq, q_m, tmp)
-                q_m[:] = tmp
+                for i in range(4):
+                    q_m[i] = tmp[i]
             quat_to_mat(q_m, r_m)
             o = obs[j]
-            o[0:3] = p_m
+            for i in range(3):
+                o[i] = p_m[i]
+                o[7 + i] = pos[i]
             s = -1.0 if q_m[0] < 0 else 1.0
             for i in range(4):
                 o[3 + i] = s * q_m[i]
-            o[7:10] = pos
             s = -1.0 if quat[0] < 0 else 1.0
             for i in range(4):
                 o[10 + i] = s * quat[i]
             tool_twist(r_t, pos, qvel[j, omega0:omega0 + 3], qvel[j, vel0:vel0 + 3], o[14:20])
             o[20] = delta
-            o[21:25] = e_q
+            for i in range(4):
+                o[21 + i] = e_q[i]
             o[25] = math.sin(2 * math.pi * phi_d)
             o[26] = math.cos(2 * math.pi * phi_d)
             o[27] = math.sin(2 * math.pi * obs_h)
