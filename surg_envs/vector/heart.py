@@ -10,8 +10,9 @@ NumPy path (``compiled=False``, or where Numba is unavailable) calls those funct
 (``surg_envs/envs/heart_math.py``, ``surg_envs/models/heart.py``, ``surg_envs/physiology/batch_signals.py``).
 Per-env Python in a step: the MuJoCo collision call (``mj_kinematics`` + ``mj_collision``, as the single env's
 ``update_contacts``) for the envs whose tool tip is near the heart: a conservative bound (tip sphere against the
-myocardium ellipsoid grown by the tip radius, :func:`near_contact`) proves ``ncon = 0`` for the others. Each env's observation noise comes
-from its own generator (per-env seeding) in blocks of steps (``vector/base.py: NoiseBlocks``), one gather a step.
+myocardium ellipsoid grown by the tip radius, :func:`near_contact`) proves ``ncon = 0`` for the others. Each env's
+observation noise comes from its own generator (per-env seeding) in blocks of steps (``vector/base.py:
+NoiseBlocks``), one gather a step.
 
 Resets run the single env's code (a template :class:`BeatingHeartEnv` built with the same kwargs, so it validates
 them with the same errors) with env ``i``'s generator and episode count, then copy the state and the episode's
