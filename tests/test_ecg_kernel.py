@@ -42,3 +42,23 @@ def test_compiled_detector_equals_numpy_in_any_blocks(seed, monkeypatch):
         one = _peaks(sig, fs, True, [sig.size], monkeypatch, **kw)
         np.testing.assert_array_equal(one[0], want[0])
     assert _peaks(x, 500.0, True, [x.size], monkeypatch)[0].size > 20
+
+
+@pytest.mark.parametrize("seed", [0, 4])
+def test_compiled_wave_sums_equal_numpy_bit_for_bit(seed, monkeypatch):
+    """The compiled wave synthesis gives the NumPy path's samples bit for bit, in any blocks (arrhythmic beats,
+    overlapping windows)."""
+    if ecg_kernel.synthesis() is None:
+        pytest.skip("numba unavailable")
+    out = []
+    for compiled in (False, True):
+        monkeypatch.setattr(SimulatedEcg, "compiled", compiled)
+        rng = np.random.default_rng(seed)
+        beats = random_schedule(rng, 0.5, -4.0, 14.0, 0.1, 0.15, 0.2, premature_prob=0.2)
+        sim = SimulatedEcg(beats, -3.0, 12.0, 500.0, rng, 0.02)
+        for n in (1, 700, 701, 2500, 5000, sim.t.size):
+            sim.extend(n)
+        out.append((sim.x.copy(), sim.detector.peaks.copy()))
+    assert np.array_equal(out[0][0].view(np.int64), out[1][0].view(np.int64))
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    assert np.abs(out[0][0]).max() > 0.5

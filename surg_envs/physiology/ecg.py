@@ -20,6 +20,8 @@ MONITOR_PHASE_TOP = 1.0 - 1e-9
 _WAVES = ((-0.20, 0.15, 0.025, True), (-0.025, -0.12, 0.008, False), (0.0, 1.2, 0.010, False),
           (0.025, -0.25, 0.008, False), (0.30, 0.30, 0.055, True))
 DEFAULT_FS = 500.0
+#: ``_WAVES`` as a float table (offset, amplitude, width, scales with sqrt(RR)) for the compiled synthesis
+_WAVE_TABLE = np.array([[off, a_w, w, float(scales)] for off, a_w, w, scales in _WAVES])
 
 
 def synthesize_ecg(beats: CycleSchedule, t0: float, t1: float, fs: float = DEFAULT_FS,
@@ -45,6 +47,8 @@ class SimulatedEcg:
     #: samples computed beyond a query at least (1 s at 500 Hz; later extensions double what is computed, so a
     #: whole episode takes a few blocks): an episode that ends early never pays for the rest
     BLOCK = 512
+    #: sum the waves with the compiled pass (``physiology/ecg_kernel.py``: the same samples) where Numba is available
+    compiled = True
 
     def __init__(self, beats: CycleSchedule, t0: float, t1: float, fs: float = DEFAULT_FS,
                  rng: np.random.Generator | None = None, noise_std: float = 0.02):
@@ -91,6 +95,14 @@ class SimulatedEcg:
         # every (beat, sample) pair of the beats' windows in the block, beat-major
         pair_k = np.repeat(ks, size)
         ii = np.repeat(lo_k - (np.cumsum(size) - size), size) + np.arange(pair_k.size)
+        x = self.x
+        synth = ecg_kernel.synthesis() if self.compiled else None
+        if synth is not None:  # the same operations in one pass (physiology/ecg_kernel.py), NumPy's exp
+            args, coefs = np.empty((len(_WAVES), ii.size)), np.empty((len(_WAVES), ii.size))
+            synth[0](t, self._tr, self._scale, self._amp, ii, pair_k, _WAVE_TABLE, args, coefs)
+            synth[1](x, ii, coefs, np.exp(args))
+            self._finish_block(a, b)
+            return
         tt = t[ii] - self._tr[pair_k]
         scale = self._scale[pair_k]
         waves = [(a_w * (self._amp[pair_k] if a_w > 0.5 else 1.0)) * np.exp(
@@ -104,12 +116,16 @@ class SimulatedEcg:
             sorted_ii = ii[order]
             rank = np.empty_like(ii)
             rank[order] = np.arange(ii.size) - np.searchsorted(sorted_ii, sorted_ii)
-        x = self.x
         for r in range(int(rank.max(initial=-1)) + 1):
             sel = np.flatnonzero(rank == r)
             at = ii[sel]
             for v in waves:
                 x[at] += v[sel]
+        self._finish_block(a, b)
+
+    def _finish_block(self, a: int, b: int) -> None:
+        """Noise and baseline wander on the samples ``[a, b)``, then the detector over them."""
+        t, x = self.t, self.x
         if self._noise is not None:
             x[a:b] += self._noise[a:b]
             f, ph = self._wander

@@ -1,4 +1,8 @@
-"""Compiled causal R-peak detection (Numba): :meth:`surg_envs.physiology.ecg.RPeakDetector.update` as one loop.
+"""Compiled parts of the simulated ECG (Numba): the causal R-peak detection of
+:meth:`surg_envs.physiology.ecg.RPeakDetector.update` as one loop, and the per-sample wave sums of
+:meth:`~surg_envs.physiology.ecg.SimulatedEcg.extend` (:func:`synthesis`: the Gaussian waves' exponents and
+amplitudes in one pass, NumPy's ``exp`` on them in one call, the sums in the NumPy path's order: the same samples
+bit for bit).
 
 The detector's rule (``ecg.detect_r_peaks``): sample ``i`` is a peak when ``x[i] - lo > rel_threshold (hi - lo)``
 with ``hi``/``lo`` the running maximum/minimum over the trailing window ``[i - w + 1, i]`` (truncated at the start of
@@ -14,10 +18,12 @@ path runs.
 
 from __future__ import annotations
 
-__all__ = ["detector"]
+__all__ = ["detector", "synthesis"]
 
 _kernel = None
 _failed = False
+_synth = None
+_synth_failed = False
 
 
 def detector():
@@ -29,6 +35,51 @@ def detector():
         except Exception:  # noqa: BLE001 - no Numba, or no compiler for this platform: the NumPy path runs
             _failed = True
     return _kernel
+
+
+def synthesis():
+    """The compiled ``(wave_arguments, accumulate)`` of :meth:`ecg.SimulatedEcg.extend`, or None (module doc)."""
+    global _synth, _synth_failed
+    if _synth is None and not _synth_failed:
+        try:
+            _synth = _compile_synthesis()
+        except Exception:  # noqa: BLE001 - no Numba: the NumPy path runs
+            _synth_failed = True
+    return _synth
+
+
+def _compile_synthesis():
+    from numba import njit
+
+    jit = njit(cache=False, fastmath=False, nogil=True)
+
+    @jit
+    def wave_arguments(t, tr, scale, amp, ii, pair_k, waves, args, coefs):  # pragma: no cover - compiled
+        """For every (beat, sample) pair ``p`` and wave ``(offset, amplitude, width, scales)`` of ``waves``: the
+        Gaussian's exponent ``-0.5 ((t - t_R - c) / width)^2`` (``c`` the offset, times ``sqrt(RR)`` for P and T) and
+        its amplitude (the R wave's times the beat's), the NumPy path's operations in its order."""
+        for p in range(ii.shape[0]):
+            k = pair_k[p]
+            tt = t[ii[p]] - tr[k]
+            for v in range(waves.shape[0]):
+                off, a_w, w, scales = waves[v, 0], waves[v, 1], waves[v, 2], waves[v, 3]
+                c = off * scale[k] if scales != 0.0 else off
+                q = (tt - c) / w
+                args[v, p] = -0.5 * (q * q)
+                coefs[v, p] = a_w * amp[k] if a_w > 0.5 else a_w * 1.0
+
+    @jit
+    def accumulate(x, ii, coefs, e):  # pragma: no cover - compiled
+        """``x[ii[p]] += coefs[v, p] e[v, p]``, pairs in order (beat-major: a sample in several beats' windows adds
+        them in beat order), waves in order, as the NumPy path's rounds."""
+        for p in range(ii.shape[0]):
+            i = ii[p]
+            acc = x[i]
+            for v in range(coefs.shape[0]):
+                acc = acc + coefs[v, p] * e[v, p]
+            x[i] = acc
+
+    return wave_arguments, accumulate
 
 
 def _compile():
