@@ -96,7 +96,10 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     ## Action space
     ``Box(-1, 1, (7,), float32)``: the arm's 6 components (``action_mode="tip_twist"``: the tip twist in ``F_c``
     scaled by ``max_linear_velocity``/``max_angular_velocity``, through ``J_N^{-1}``; or joint velocities) and
-    ``pump`` in ``[-1, 1]`` (``> 0`` irrigation, ``< 0`` suction, 0 off).
+    ``pump`` in ``[-1, 1]`` (``> 0`` irrigation, ``< 0`` suction, 0 off). ``action_mode="fulcrum_twist"`` (opt-in,
+    for learning): ``Box(-1, 1, (5,))``, the 4-DOF command ``(d_dot, omega_x, omega_y, omega_z)`` executed inside
+    the Eq. 5 force loop on the measured lateral force (``fulcrum_gain``, ``fulcrum_depth``; ``TrocarArm``), then
+    ``pump``.
 
     ## Observation space
     ``obs_mode="features"`` (default): ``Box(float32)``; slices in ``policy_params()["obs_layout"]``. With the
@@ -293,7 +296,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
         self._fixed_region = None if region is None else self._check_region(region, "region")
         self._fixed_pose = self._check_pose(organ_pose, "organ_pose")
         self.layout = ObsLayout(self._blocks())
-        self.action_space = spaces.Box(-1.0, 1.0, (7,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.arm.action_dim + 1,), dtype=np.float32)
         if self.obs_mode == "features":
             self.observation_space = self.layout.space()
         else:
@@ -463,8 +466,9 @@ class CleaningSuctionEnv(MujocoTaskEnv):
     # ------------------------------------------------------------ step
     def _apply_action(self, a: np.ndarray) -> None:
         self._action = a
-        self.arm.apply(a[:6])
-        self._pump = float(a[6])
+        n = self.arm.action_dim
+        self.arm.apply(a[:n])
+        self._pump = float(a[n])
 
     def _after_physics(self) -> None:
         self.arm.measure()
@@ -616,7 +620,7 @@ class CleaningSuctionEnv(MujocoTaskEnv):
             "tissue_suction": abs(self._pump) if self._sucking_tissue else 0.0,
             "finished": 1.0 if finished else 0.0,
             "time": 1.0,
-            **self.arm.reward_terms(self._action[:6]),
+            **self.arm.reward_terms(self._action[:self.arm.action_dim]),
         }
         if "dirty" in self.rewards.weights:  # v2
             terms["dirty"] = 1.0 - info["coverage"]

@@ -3,7 +3,8 @@
 A 6-DOF velocity-controlled arm holds a rigid 40 cm instrument through an incision in a compliant abdominal wall
 (Krupa et al., Sec. 1), simulated by MuJoCo as a closed chain (``models/assets/trocar_arm/``). This component owns,
 for the env that composes it: validation of the shared kwargs, the per-episode wall and placement (with the
-settle), the action mapping (tip twist through ``J_N^{-1}``, Eq. 4, or joint velocity), the F/T measurement, the
+settle), the action mapping (tip twist through ``J_N^{-1}``, Eq. 4; joint velocity; or the 4-DOF fulcrum command
+inside the Eq. 5 force loop, ``fulcrum_twist``), the F/T measurement, the
 arm's observation blocks, its terminations, its reward terms, its ``info`` entries and its ``policy_params()``.
 Joint, actuator and sensor addresses are looked up by name (``TrocarPhysics``), so a scene may add bodies,
 joints and actuators (a gripper, a suction pump) anywhere.
@@ -21,11 +22,18 @@ from surg_envs.envs import trocar_math as tm
 from surg_envs.envs import trocar_one as t1
 from surg_envs.envs.obs_layout import ObsBlock, symmetric
 from surg_envs.geometry import se3
+from surg_envs.geometry.trocar_kinematics import tip_twist_from_trocar_twist
 from surg_envs.models.trocar import HOME_TIP_ROTATION, SHAFT_LENGTH, TrocarPhysics
 from surg_envs.sensors.ft_sensor import FTSensorModel
 from surg_envs.validation import check_bool, check_choice, check_number, check_range_pair, check_vector
 
-ACTION_MODES = ("tip_twist", "joint_velocity")
+ACTION_MODES = ("tip_twist", "joint_velocity", "fulcrum_twist")
+#: ``action_mode="fulcrum_twist"``: apparent damping k of the lateral force loop (m/(s N)) and the constant depth
+#: estimate d_hat (m) the rotations are executed about (Krupa et al., Eq. 5 with the constant-depth strategy of
+#: Sec. 1.3). k = 0.01: the loop's rate k g is 3-8 1/s on the 300-800 N/m walls (k g dt <= 0.08 at 100 Hz) and a
+#: depth error e at angular speed omega leaves a steady lateral force e omega / k, 3.5 N for e = 0.1 m at 0.35 rad/s
+FULCRUM_GAIN = 0.01
+FULCRUM_DEPTH = 0.15
 PORT_PLACEMENTS = ("random", "legacy")
 #: where the instrument tip starts, in the robot base frame (m): the surgical team places the patient and the cart
 #: so that the instrument works in the middle of the arm's workspace; the port then lies d behind the tip along
@@ -59,7 +67,7 @@ ARM_KWARGS = dict(
     port_placement="random", port_position=None, tip_start_range=TIP_START_RANGE, shaft_tilt_deg=None,
     max_shaft_tilt_deg=MAX_SHAFT_TILT_DEG, rigid_closure=True, closure_limit_m=CLOSURE_LIMIT_M,
     payload_compensation=True, joint_position_noise_std=JOINT_POSITION_NOISE,
-    joint_velocity_noise_std=JOINT_VELOCITY_NOISE,
+    joint_velocity_noise_std=JOINT_VELOCITY_NOISE, fulcrum_gain=FULCRUM_GAIN, fulcrum_depth=FULCRUM_DEPTH,
 )
 
 
@@ -91,6 +99,16 @@ class TrocarArm:
     tare removes (``ft_gravity_compensation``). Joint readings carry encoder noise (``joint_position_noise_std``,
     ``joint_velocity_noise_std``). The episode starts at rest: joint velocities are zeroed after the settle.
 
+    Action modes: ``tip_twist`` (default), 6 components, the tip twist in F_c scaled by ``max_linear_velocity`` /
+    ``max_angular_velocity`` through ``J_N^{-1}`` (Eq. 4); ``joint_velocity``, 6 components scaled by the joint
+    velocity limits; ``fulcrum_twist`` (opt-in, an interface for learning), 4 components, the command
+    ``W* = (d_dot, omega_x, omega_y, omega_z)`` in F_c scaled by :attr:`command_limits`, executed inside the Eq. 5
+    force loop: ``q_dot* = J_N^{-1} M(d_hat) (k f_x, k f_y, W*)`` with ``f_x, f_y`` the lateral force of the last
+    F/T reading the observation carried (noise, bias and all), ``k = fulcrum_gain`` and the constant
+    ``d_hat = fulcrum_depth``. Only measured quantities enter: never the true depth, port position or wall
+    stiffness. The lateral motion at the port is then the force loop's, so exploration of ``W*`` cannot drive
+    the shaft against the trocar wall. :attr:`action_dim` is the number of the arm's action components.
+
     Args: the env's ``model``/``data`` and any of the keys of :data:`ARM_KWARGS` (their defaults there; documented
     in the envs' Arguments tables). An env that adds nothing to the arm's arguments takes them as ``**arm_kwargs``
     and passes them through.
@@ -108,7 +126,7 @@ class TrocarArm:
               ft_force_bias, ft_torque_bias, ft_bias_random_std, ft_gravity_compensation, force_limit,
               hard_force_limit, port_placement, port_position, tip_start_range, shaft_tilt_deg, max_shaft_tilt_deg,
               rigid_closure, closure_limit_m, payload_compensation, joint_position_noise_std,
-              joint_velocity_noise_std):
+              joint_velocity_noise_std, fulcrum_gain, fulcrum_depth):
         self.fixed_depth = None if depth is None else check_number("depth", depth, *DEPTH_VALID)
         self.depth_range = check_range_pair("depth_range", depth_range, *DEPTH_VALID)
         self.fixed_stiffness = None if stiffness is None else check_number("stiffness", stiffness, *STIFFNESS_VALID)
@@ -124,6 +142,10 @@ class TrocarArm:
         self.force_limit = check_number("force_limit", force_limit, 0.01, 1e4)  # N; far below the F/T noise
         self.hard_force_limit = check_number("hard_force_limit", hard_force_limit, self.force_limit, 1e4)
         self.twist_scale = np.array([self.max_linear_velocity] * 3 + [self.max_angular_velocity] * 3)
+        self.fulcrum_gain = check_number("fulcrum_gain", fulcrum_gain, 0.0, 0.1)
+        self.fulcrum_depth = check_number("fulcrum_depth", fulcrum_depth, 0.0, SHAFT_LENGTH)
+        self.action_dim = 4 if self.action_mode == "fulcrum_twist" else 6
+        self.measured_force_xy = np.zeros(2)  # lateral force of the last F/T reading written to an observation
         self.port_placement = check_choice("port_placement", port_placement, PORT_PLACEMENTS)
         self.port_position = None if port_position is None else check_vector("port_position", port_position, 3,
                                                                                 -2.0, 2.0)
@@ -162,7 +184,7 @@ class TrocarArm:
         self.tool_weight = p.tool_mass * model.opt.gravity  # N, world frame
         self.lateral = 0.0
         self.saturated = False
-        self.prev_action = np.zeros(6)
+        self.prev_action = np.zeros(self.action_dim)
         self._cache_floats()
 
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -224,7 +246,8 @@ class TrocarArm:
             mujoco.mj_forward(model, p.data)
         p.data.time = 0.0
         self.ft_sensor.reset(rng)
-        self.prev_action = np.zeros(6)
+        self.prev_action = np.zeros(self.action_dim)
+        self.measured_force_xy = np.zeros(2)
         self.saturated = False
         self.measure()
 
@@ -259,12 +282,15 @@ class TrocarArm:
         return se3.exp_so3(axis * tilt) @ HOME_TIP_ROTATION
 
     def apply(self, a: np.ndarray) -> None:
-        """Send a normalised action: a tip twist in F_c (through ``J_N^{-1}``) or joint velocities. Joint
-        velocities beyond their limits are scaled down together (direction kept); ``saturated`` says so."""
+        """Send a normalised action: a tip twist in F_c (through ``J_N^{-1}``), joint velocities, or (``fulcrum_twist``)
+        a 4-DOF command inside the Eq. 5 force loop (:meth:`fulcrum_tip_twist`). Joint velocities beyond their
+        limits are scaled down together (direction kept); ``saturated`` says so."""
         p = self.physics
         limit = p.joint_velocity_limit
         if self.action_mode == "tip_twist":
             qdot = p.joint_velocity_for(a * self.twist_scale)
+        elif self.action_mode == "fulcrum_twist":
+            qdot = p.joint_velocity_for(self.fulcrum_tip_twist(a))
         else:
             qdot = a * limit
         if self.one_row:
@@ -274,6 +300,20 @@ class TrocarArm:
         cmd, saturated = tm.saturate_joint_velocity(qdot[None], limit)
         self.saturated = bool(saturated[0])
         p.set_joint_velocity_command(cmd[0])
+
+    def fulcrum_tip_twist(self, a: np.ndarray) -> np.ndarray:
+        """Eq. 5's tip twist for the normalised 4-DOF action ``a`` (``fulcrum_twist``): ``M(d_hat) (k f_x, k f_y,
+        W*)`` (Eq. 3's transport to the tip) with ``W* = a * command_limits``, ``f_x, f_y`` =
+        :attr:`measured_force_xy` (the last observed F/T reading), ``k = fulcrum_gain``, ``d_hat = fulcrum_depth``.
+        Reads measured quantities and constants only."""
+        f = self.measured_force_xy
+        k = self.fulcrum_gain
+        tw = np.empty(6)
+        tw[0] = k * f[0]
+        tw[1] = k * f[1]
+        tw[2] = a[0] * self.max_linear_velocity
+        tw[3:] = np.asarray(a[1:4]) * self.max_angular_velocity
+        return tip_twist_from_trocar_twist(tw, self.fulcrum_depth, out=tw)
 
     def measure(self) -> None:
         """Read the new physics state: ``J_N`` (for terminations and the next action) and the true wrench."""
@@ -328,9 +368,12 @@ class TrocarArm:
             reading = t1.ft_reading_one(self._ft_list, s._episode_bias.tolist(), s._std.tolist(), s._noisy, normals)
             obs[slices["ft_force"]] = reading[:3]
             obs[slices["ft_torque"]] = reading[3:]
-            return
-        normals = rng.standard_normal(6)[None] if s._noisy else None
-        tm.write_ft_reading(obs[None], slices, self.true_ft[None], s._episode_bias[None], s._std, s._noisy, normals)
+        else:
+            normals = rng.standard_normal(6)[None] if s._noisy else None
+            tm.write_ft_reading(obs[None], slices, self.true_ft[None], s._episode_bias[None], s._std, s._noisy,
+                                normals)
+        if self.action_mode == "fulcrum_twist":  # the force loop's input: what the observation shows
+            self.measured_force_xy = obs[slices["ft_force"]][:2].astype(float)
 
     def write_kinematics(self, obs: np.ndarray, slices: dict, rng: np.random.Generator) -> None:
         p, d = self.physics, self.physics.data
@@ -388,7 +431,11 @@ class TrocarArm:
 
     def reward_terms(self, a: np.ndarray) -> dict[str, float]:
         """``lateral_force = (|f_xy| / force_limit)^2`` (true, noise-free force) and ``action_rate`` = mean of
-        ``(a_t - a_{t-1})^2`` over the arm's 6 action components; remembers ``a``."""
+        ``(a_t - a_{t-1})^2`` over the arm's action components (6, or 4 with ``fulcrum_twist``); remembers ``a``."""
+        if self.action_dim != 6:
+            prev, self.prev_action = self.prev_action, a
+            return {"lateral_force": (self.lateral / self.force_limit) ** 2,
+                    "action_rate": float(np.mean((np.asarray(a) - prev) ** 2))}
         if self.one_row:
             prev = self.prev_action
             self.prev_action = a

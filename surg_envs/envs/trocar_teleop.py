@@ -180,6 +180,9 @@ class TrocarTeleopEnv(MujocoTaskEnv):
         self.horizon_s = check_number("horizon_s", horizon_s, self.control_dt, 1e5)
         arm_kwargs = {k: v for k, v in locals().items() if k in ARM_KWARGS}
         check_choice("command_profile", command_profile, PROFILES)
+        if action_mode == "fulcrum_twist":  # its 4-DOF command would be the surgeon's: the action stays 6-d here
+            raise ValueError("action_mode must be 'tip_twist' or 'joint_velocity' for TrocarTeleop "
+                             "('fulcrum_twist' is for the clamping and suction envs), got 'fulcrum_twist'")
         self.arm = TrocarArm(self.model, self.data, **arm_kwargs)
         self.action_mode = self.arm.action_mode
         limits = self.arm.command_limits

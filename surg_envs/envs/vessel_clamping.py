@@ -60,7 +60,9 @@ class VesselClampingEnv(MujocoTaskEnv):
     ``Box(-1, 1, (7,), float32)``: the arm's 6 components (tip twist in ``F_c`` scaled by ``max_linear_velocity`` /
     ``max_angular_velocity`` through ``J_N^{-1}``, or joint velocities with ``action_mode="joint_velocity"``), then the
     jaw command: ``<= 0`` fully open, ``1`` fully closed, linear in between (the target of the jaws' position
-    servos; squeeze at most 3 N per jaw).
+    servos; squeeze at most 3 N per jaw). ``action_mode="fulcrum_twist"`` (opt-in, for learning): ``Box(-1, 1, (5,))``,
+    the 4-DOF command ``(d_dot, omega_x, omega_y, omega_z)`` executed inside the Eq. 5 force loop on the measured
+    lateral force (``fulcrum_gain``, ``fulcrum_depth``; ``TrocarArm``), then the jaw command.
 
     ## Observation space
     ``obs_mode="features"`` (default): ``Box(float32)`` of 43 elements (45 with ``privileged=True``); slices in
@@ -293,7 +295,7 @@ class VesselClampingEnv(MujocoTaskEnv):
                                                          self.control_dt, termination_charge_steps)
         self.privileged = check_bool("privileged", privileged)
         self._build_layout()
-        self.action_space = spaces.Box(-1.0, 1.0, (7,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.arm.action_dim + 1,), dtype=np.float32)
         self._bind()
         self._zero_state()
 
@@ -364,7 +366,7 @@ class VesselClampingEnv(MujocoTaskEnv):
         self._clamped = False
         self._violated = False
         self._cost = 0.0
-        self._action = np.zeros(7)
+        self._action = np.zeros(self.arm.action_dim + 1)
         self._clamp_point = np.zeros(3)
         self._err = [0.0] * 4
         self._opening = self.clamp.jaw_opening()
@@ -475,8 +477,9 @@ class VesselClampingEnv(MujocoTaskEnv):
     # ------------------------------------------------------------------ steps
     def _apply_action(self, a: np.ndarray) -> None:
         self._action = a
-        self.arm.apply(a[:6])
-        self._closure = float(min(max(a[6], 0.0), 1.0))
+        n = self.arm.action_dim
+        self.arm.apply(a[:n])
+        self._closure = float(min(max(a[n], 0.0), 1.0))
         self.clamp.set_jaw_command(self._closure)
 
     def _sense(self) -> None:
@@ -583,7 +586,7 @@ class VesselClampingEnv(MujocoTaskEnv):
         terms = {"features": float(np.add.reduce(e)) / 4.0,
                  "visibility": 1.0 - sum(self._reading.visible.tolist()) / 3.0,
                  "tissue_force": (self._contacts["tissue_force_N"] / self.tissue_force_limit) ** 2,
-                 "clamp": 1.0 if self._clamped else 0.0, **self.arm.reward_terms(self._action[:6])}
+                 "clamp": 1.0 if self._clamped else 0.0, **self.arm.reward_terms(self._action[:self.arm.action_dim])}
         if self.termination is not None:  # v2: every termination is a failure (and so is an unstable step)
             terms[TERMINATION] = self.termination.term(float(self.data.time), terminated)
         return terms
