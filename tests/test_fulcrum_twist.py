@@ -111,3 +111,20 @@ def test_bad_arguments_and_teleop():
         gym.make(SUCTION, action_mode="fulcrum_twist", fulcrum_depth=1.0)
     with pytest.raises(ValueError, match="action_mode"):
         gym.make("SurgEnvs/TrocarTeleop-v1", action_mode="fulcrum_twist")
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+@pytest.mark.parametrize("env_id", [CLAMP, SUCTION])
+def test_v2_agent_rows_train_and_evaluate_on_the_fulcrum_interface(algo, env_id):
+    """configs/agents/{sac,td3}.yml: the v2 rows load, train and evaluate with ``fulcrum_twist`` (evaluation
+    kwargs = training kwargs + ``eval_env_kwargs``), which makes a 5-d action space."""
+    zoo_config = pytest.importorskip("agents.zoo_config")
+    hp, _ = zoo_config.load_hyperparameters(algo, env_id)
+    train_kw = hp["env_kwargs"]
+    eval_kw = {**train_kw, **hp["eval_env_kwargs"]}
+    for kw in (train_kw, eval_kw):
+        assert kw["action_mode"] == "fulcrum_twist"
+    assert eval_kw["termination_charge_steps"] == 0 and train_kw["termination_charge_steps"] == 200
+    env = gym.make(env_id, **eval_kw)
+    assert env.action_space.shape == (5,)
+    env.close()
