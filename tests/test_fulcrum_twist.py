@@ -114,17 +114,20 @@ def test_bad_arguments_and_teleop():
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
-@pytest.mark.parametrize("env_id", [CLAMP, SUCTION])
-def test_v2_agent_rows_train_and_evaluate_on_the_fulcrum_interface(algo, env_id):
-    """configs/agents/{sac,td3}.yml: the v2 rows load, train and evaluate with ``fulcrum_twist`` (evaluation
-    kwargs = training kwargs + ``eval_env_kwargs``), which makes a 5-d action space."""
+def test_clamping_v2_agent_rows_use_the_fulcrum_interface(algo):
+    """configs/agents/{sac,td3}.yml: the VesselClamping-v2 rows load and train and evaluate on ``fulcrum_twist``
+    (evaluation kwargs = training kwargs + ``eval_env_kwargs``, a 5-d action space); the CleaningSuction-v2 rows keep
+    the default interface (the recipe did not learn there)."""
     zoo_config = pytest.importorskip("agents.zoo_config")
-    hp, _ = zoo_config.load_hyperparameters(algo, env_id)
+    hp, _ = zoo_config.load_hyperparameters(algo, CLAMP)
     train_kw = hp["env_kwargs"]
     eval_kw = {**train_kw, **hp["eval_env_kwargs"]}
     for kw in (train_kw, eval_kw):
         assert kw["action_mode"] == "fulcrum_twist"
+        assert (kw["max_linear_velocity"], kw["max_angular_velocity"]) == (0.01, 0.1)
     assert eval_kw["termination_charge_steps"] == 0 and train_kw["termination_charge_steps"] == 200
-    env = gym.make(env_id, **eval_kw)
+    env = gym.make(CLAMP, **eval_kw)
     assert env.action_space.shape == (5,)
     env.close()
+    suction, _ = zoo_config.load_hyperparameters(algo, SUCTION)
+    assert "action_mode" not in suction["env_kwargs"]

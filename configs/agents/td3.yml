@@ -117,14 +117,23 @@ SurgEnvs/VesselClamping-v1: *vessel_clamping
 # 200 steps = 1 / (1 - gamma): a crash still costs more than the discounted cost of the worst continuation forever,
 # without a one-step charge of up to ~7e5 (clamping) / ~2.4e6 (suction) that swamps the reward normalisation;
 # evaluation scores v2's own reward (the full charge), as the reference controllers are scored
-# v2 rows, the agent's interface as in sac.yml (fulcrum_twist, 10 mm/s, 0.1 rad/s); TD3's schedule that of the
-# trocar rows (random actions for the first 5,000 steps, noise 0.3, a slower actor: lr 3e-4, policy_delay 4,
-# 4 gradient steps every 8 env steps, 256x256): with the v1 row's schedule on this interface the deterministic actor
-# saturated a rotation and ran into a joint or depth limit in 10-13 s (docs/results/rl/offpolicy_clamping_suction_v3.md)
-SurgEnvs/CleaningSuction-v2: &fulcrum_td3_v2
+# v2 (v1 + the early-termination charge): v1's hyperparameters; for training only the charge is capped at
+# 200 steps = 1 / (1 - gamma): a crash still costs more than the discounted cost of the worst continuation forever,
+# without a one-step charge of up to ~7e5 (clamping) / ~2.4e6 (suction) that swamps the reward normalisation;
+# evaluation scores v2's own reward (the full charge), as the reference controllers are scored
+SurgEnvs/CleaningSuction-v2:
   <<: *cleaning_suction
-  env_kwargs: &fulcrum_v2 {termination_charge_steps: 200, action_mode: fulcrum_twist, max_linear_velocity: 0.01,
-                           max_angular_velocity: 0.1}
+  env_kwargs: {termination_charge_steps: 200}
+  eval_env_kwargs: {termination_charge_steps: 0}
+# VesselClamping-v2: the agent's interface as in sac.yml (fulcrum_twist, 10 mm/s, 0.1 rad/s); TD3's schedule that of
+# the trocar rows (random actions for the first 5,000 steps, noise 0.3, a slower actor: lr 3e-4, policy_delay 4,
+# 4 gradient steps every 8 env steps, 256x256): with the v1 row's schedule on this interface the deterministic actor
+# saturated a rotation and ran into a joint or the lateral limit in 10-13 s (docs/results/rl/
+# offpolicy_clamping_suction_v3.md; on CleaningSuction-v2 this recipe trained worse than untrained: not used there)
+SurgEnvs/VesselClamping-v2:
+  <<: *vessel_clamping
+  env_kwargs: {termination_charge_steps: 200, action_mode: fulcrum_twist, max_linear_velocity: 0.01,
+               max_angular_velocity: 0.1}
   eval_env_kwargs: {termination_charge_steps: 0}
   learning_starts: 5000
   learning_rate: !!float 3e-4
@@ -132,5 +141,3 @@ SurgEnvs/CleaningSuction-v2: &fulcrum_td3_v2
   policy_delay: 4
   gradient_steps: 4
   policy_kwargs: "dict(net_arch=[256, 256])"
-# the same row (v1's clamping and suction rows differ only in the network, here 256x256 for both)
-SurgEnvs/VesselClamping-v2: *fulcrum_td3_v2
