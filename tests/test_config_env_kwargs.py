@@ -120,15 +120,20 @@ def test_shipped_td3_trocar_rows_shape_the_alive_bonus_for_training_only():
 
 @pytest.mark.parametrize("algo", ("ppo", "sac", "td3"))
 def test_shipped_v2_trocar_task_rows_cap_the_termination_charge_for_training_only(algo):
-    """configs/agents/*.yml, VesselClamping-v2 / CleaningSuction-v2: v1's hyperparameters, the charge capped at
-    1 / (1 - gamma) steps in training, every step left in evaluation (the env's own reward)."""
+    """configs/agents/*.yml, VesselClamping-v2 / CleaningSuction-v2: v1's hyperparameters (VesselClamping-v2's SAC
+    and TD3 rows: but for the keys of their fulcrum_twist recipe, docs/results/rl/offpolicy_clamping_suction_v3.md),
+    the charge capped at 1 / (1 - gamma) steps in training, every step left in evaluation (the env's own reward)."""
     import gymnasium as gym
 
+    recipe = {"sac": {"ent_coef"},
+              "td3": {"learning_starts", "learning_rate", "noise_std", "policy_delay", "gradient_steps", "policy_kwargs"}}
     for v1, v2 in (("SurgEnvs/VesselClamping-v1", "SurgEnvs/VesselClamping-v2"),
                    ("SurgEnvs/CleaningSuction-v1", "SurgEnvs/CleaningSuction-v2")):
         hp1, _ = load_hyperparameters(algo, v1)
         hp, _ = load_hyperparameters(algo, v2)
-        assert {k: v for k, v in hp.items() if k not in ("env_kwargs", "eval_env_kwargs")} == hp1
+        own = recipe.get(algo, set()) if v2 == "SurgEnvs/VesselClamping-v2" else set()
+        assert {k: v for k, v in hp.items() if k not in ("env_kwargs", "eval_env_kwargs", *own)} == \
+            {k: v for k, v in hp1.items() if k not in own}
         assert hp["env_kwargs"]["termination_charge_steps"] >= 1.0 / (1.0 - hp["gamma"]) - 1e-6
         u = gym.make(v2, **{**hp["env_kwargs"], **hp["eval_env_kwargs"]}).unwrapped
         assert u.termination.charge_steps == 0 and u.termination.per_step > 0
