@@ -30,7 +30,7 @@ def test_action_spaces(env_id):
     obs, _ = env.reset(seed=0)
     obs, r, term, trunc, info = env.step(np.full(5, 0.3, np.float32))
     assert np.isfinite(r) and np.all(np.isfinite(obs))
-    assert info["n_clipped_actions"] == 0 if "n_clipped_actions" in info else True
+    assert info.get("n_clipped_actions", 0) == 0
     with pytest.raises(ValueError):
         env.step(np.zeros(7, np.float32))  # the 7-d action of the default mode is refused
     env.close()
