@@ -131,3 +131,22 @@ def test_clamping_v2_agent_rows_use_the_fulcrum_interface(algo):
     env.close()
     suction, _ = zoo_config.load_hyperparameters(algo, SUCTION)
     assert "action_mode" not in suction["env_kwargs"]
+
+
+@pytest.mark.parametrize("env_id", ["SurgEnvs/VesselClamping-v2", "SurgEnvs/CleaningSuction-v2"])
+def test_fulcrum_twist_vectorizes_through_the_fallback_and_the_native_env_refuses_it(env_id):
+    """The native clamping/suction vector envs batch only tip_twist/joint_velocity: their entry points hand
+    fulcrum_twist to the SyncVectorEnv fallback (5-d actions step), the native class names the parameter."""
+    import gymnasium as gym
+
+    from surg_envs.vector.clamping import VesselClampingVectorEnv
+    from surg_envs.vector.suction import CleaningSuctionVectorEnv
+
+    venv = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point", action_mode="fulcrum_twist")
+    assert not venv.native and venv.single_action_space.shape == (5,)
+    venv.reset(seed=0)
+    venv.step(np.zeros((2, 5)))
+    venv.close()
+    native = VesselClampingVectorEnv if "Clamping" in env_id else CleaningSuctionVectorEnv
+    with pytest.raises(ValueError, match="action_mode must be one of"):
+        native(2, action_mode="fulcrum_twist")

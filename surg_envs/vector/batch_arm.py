@@ -65,6 +65,10 @@ def compile_with_arm_readouts(xml_name: str, extra: list[tuple[str, str, str]] =
     return spec.compile()
 
 
+#: the arm action modes the batch maps (``fulcrum_twist``'s force loop runs in the single env only)
+BATCHED_ACTION_MODES = ("tip_twist", "joint_velocity")
+
+
 class BatchArm:
     """The arm of ``n`` envs: per-env arrays, filled from sensor rows (``sensordata``) and full physics states.
 
@@ -73,6 +77,9 @@ class BatchArm:
     """
 
     def __init__(self, arm: TrocarArm, model: mujoco.MjModel, n: int):
+        if arm.action_mode not in BATCHED_ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {BATCHED_ACTION_MODES} for a native vector env, got "
+                             f"{arm.action_mode!r} (the ids' vector entry points fall back to SyncVectorEnv for it)")
         self.arm = arm
         self._sl = {f"{o}_{k}": sensor_slice(model, readout_name(o, k)) for _, o, k in SITE_READOUTS}
         self._sl["ft_force"] = sensor_slice(model, "ft_force")
@@ -134,7 +141,7 @@ class BatchArm:
                 qdot = tm.solve_tip_twist(self.jacobian[idx], twist)
             except np.linalg.LinAlgError:  # an exactly singular J_N (the episode ends there anyway)
                 qdot = (np.linalg.pinv(self.jacobian[idx]) @ twist[:, :, None])[:, :, 0]
-        else:
+        else:  # "joint_velocity" (the constructor admits no other mode)
             qdot = a * self.limit
         return tm.saturate_joint_velocity(qdot, self.limit)
 

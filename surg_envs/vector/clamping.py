@@ -403,8 +403,10 @@ class VesselClampingVectorEnv(NativeVectorEnv):
 def make_vessel_clamping_vector_env(num_envs: int = 1, **kwargs):
     """VesselClamping's vector entry point: the native :class:`VesselClampingVectorEnv` for ``obs_mode="features"``
     without spot dropout, the documented ``SyncVectorEnv`` fallback (``VesselClampingSyncVectorEnv``) for the
-    endoscope pixels and for ``spot_dropout_prob > 0``."""
-    if kwargs.get("obs_mode", "features") != "features" or kwargs.get("spot_dropout_prob", 0.0):
+    endoscope pixels, for ``spot_dropout_prob > 0`` and for the arm's ``action_mode="fulcrum_twist"`` (its Eq. 5
+    force loop is the single env's, not batched)."""
+    if kwargs.get("obs_mode", "features") != "features" or kwargs.get("spot_dropout_prob", 0.0) or \
+            kwargs.get("action_mode") == "fulcrum_twist":
         from surg_envs.vector.fallback import VesselClampingSyncVectorEnv
 
         return VesselClampingSyncVectorEnv(num_envs, **kwargs)

@@ -98,8 +98,9 @@ class _TemplateCleaningSuction(CleaningSuctionEnv):
 
 def make_cleaning_suction_vector_env(num_envs: int = 1, **kwargs):
     """CleaningSuction's vector entry point: the native :class:`CleaningSuctionVectorEnv` for the features
-    observation, the ``SyncVectorEnv`` fallback (``CleaningSuctionSyncVectorEnv``) for ``obs_mode="pixels"``."""
-    if kwargs.get("obs_mode", "features") == "pixels":
+    observation, the ``SyncVectorEnv`` fallback (``CleaningSuctionSyncVectorEnv``) for ``obs_mode="pixels"`` and
+    for the arm's ``action_mode="fulcrum_twist"`` (its Eq. 5 force loop is the single env's, not batched)."""
+    if kwargs.get("obs_mode", "features") == "pixels" or kwargs.get("action_mode") == "fulcrum_twist":
         from surg_envs.vector.fallback import CleaningSuctionSyncVectorEnv
 
         return CleaningSuctionSyncVectorEnv(num_envs, **kwargs)
