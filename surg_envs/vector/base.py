@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
 
 from surg_envs.validation import check_action, check_choice, check_number
 from surg_envs.vector.batch_info import BatchInfo
@@ -38,7 +39,13 @@ class NativeVectorEnv(VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
     native = True
 
-    def _init_base(self, num_envs: int, autoreset_mode: AutoresetMode, obs_size: int) -> None:
+    def _init_base(self, num_envs: int, autoreset_mode: AutoresetMode, template) -> None:
+        """The batch's bookkeeping and its spaces: the template single env's spaces, batched ``num_envs`` times."""
+        obs_size = template.layout.size
+        self.single_observation_space = template.observation_space
+        self.single_action_space = template.action_space
+        self.observation_space = batch_space(template.observation_space, num_envs)
+        self.action_space = batch_space(template.action_space, num_envs)
         self.num_envs = num_envs
         self.autoreset_mode = autoreset_mode
         self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
@@ -69,6 +76,19 @@ class NativeVectorEnv(VectorEnv):
     def _step_noise(self, idx: np.ndarray) -> np.ndarray:
         """``(len(idx), k)``: each env's next ``k`` standard normals from its own generator."""
         return self._noise.take(idx)
+
+    def _template_reset(self, i: int, options: dict, model_fields: tuple[str, ...]) -> tuple:
+        """Reset env ``i`` with the single env's own code: the template env draws the episode with env ``i``'s
+        generator; the model fields an episode draws (``model_fields``) and the physics state after the reset are
+        copied into row ``i``. Returns the template's ``(obs, info)``."""
+        t = self.template
+        t._np_random = self._rng(i)
+        obs, info = t.reset(options=options)
+        mi = self.physics.models[i]
+        for f in model_fields:
+            getattr(mi, f)[:] = getattr(t.model, f)
+        self.physics.load(i, t.data)
+        return obs, info
 
     def _store_info(self, i: int, info: dict) -> None:
         if self._info is None:

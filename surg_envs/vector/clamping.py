@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from gymnasium.vector.utils import batch_space
 
 from surg_envs.envs import trocar_math as tm
 from surg_envs.envs.vessel_clamping import _LED_OCCLUDER_MASK, DEG, FEATURE_SCALE, FEATURE_TERM_CAP, \
@@ -120,11 +119,7 @@ class VesselClampingVectorEnv(NativeVectorEnv):
             raise ValueError("VesselClampingVectorEnv batches obs_mode='features' without spot dropout; use "
                              "make_vessel_clamping_vector_env (the SyncVectorEnv fallback) for "
                              f"obs_mode={t.obs_mode!r}, spot_dropout_prob={t.spot_dropout_prob:g}")
-        self._init_base(n, mode, t.layout.size)
-        self.single_observation_space = t.observation_space
-        self.single_action_space = t.action_space
-        self.observation_space = batch_space(t.observation_space, n)
-        self.action_space = batch_space(t.action_space, n)
+        self._init_base(n, mode, t)
         self.physics = ph = DataPhysics(t.model, n, t.n_substeps, nthread)
         self.arm = BatchArm(t.arm, t.model, n)
         self._k_pixel = 6 if t.tracker.pixel_noise_std > 0.0 else 0
@@ -157,14 +152,8 @@ class VesselClampingVectorEnv(NativeVectorEnv):
     # ------------------------------------------------------------- resets
     def _reset_one(self, i: int, options: dict) -> None:
         """Reset env ``i`` with the single env's code (template) and env ``i``'s generator; load the batch rows."""
-        t = self.template
-        t._np_random = self._rng(i)
-        obs, info = t.reset(options=options)
-        ph = self.physics
-        mi = ph.models[i]
-        for f in CLAMPING_MODEL_FIELDS:
-            getattr(mi, f)[:] = getattr(t.model, f)
-        ph.load(i, t.data)
+        obs, info = self._template_reset(i, options, CLAMPING_MODEL_FIELDS)
+        t, ph = self.template, self.physics
         self.arm.load_row(i, t.arm)
         self.arm.measure(np.array([i]), ph.sensordata[[i]])
         self.cam_pos[i] = t.data.cam_xpos[self._cam]

@@ -34,7 +34,6 @@ import math
 
 import mujoco
 import numpy as np
-from gymnasium.vector.utils import batch_space
 
 from surg_envs.envs import heart_math as hm
 from surg_envs.envs.beating_heart import K_P, OBS_BLOCKS, BeatingHeartEnv
@@ -108,11 +107,7 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
             raise ValueError("the native BeatingHeart vector env takes obs_mode='full', action_mode 'acceleration' "
                              "or 'twist', no shaping_scales and termination_charge_steps=0; for the others use "
                              "make_beating_heart_vector_env (the SyncVectorEnv fallback)")
-        self._init_base(n, mode, t.layout.size)
-        self.single_observation_space = t.observation_space
-        self.single_action_space = t.action_space
-        self.observation_space = batch_space(t.observation_space, n)
-        self.action_space = batch_space(t.action_space, n)
+        self._init_base(n, mode, t)
         m = t.model
         self.physics = ph = BatchPhysics(m, n, t.n_substeps, nthread, CONTROL)
         tp = t.physics

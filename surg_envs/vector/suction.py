@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from gymnasium.vector.utils import batch_space
 
 from surg_envs.envs import trocar_math as tm
 from surg_envs.envs.cleaning_suction import MAX_VERTICES, REF_VOLUME, CleaningSuctionEnv
@@ -120,11 +119,7 @@ class CleaningSuctionVectorEnv(NativeVectorEnv):
             raise ValueError(f"obs_mode must be 'features' for the native vector env, got {kwargs['obs_mode']!r} "
                              "(make_cleaning_suction_vector_env falls back to SyncVectorEnv for 'pixels')")
         self.template = t = _TemplateCleaningSuction(**kwargs)
-        self._init_base(n, mode, t.layout.size)
-        self.single_observation_space = t.observation_space
-        self.single_action_space = t.action_space
-        self.observation_space = batch_space(t.observation_space, n)
-        self.action_space = batch_space(t.action_space, n)
+        self._init_base(n, mode, t)
         m = t.model
         self.physics = ph = BatchPhysics(m, n, t.n_substeps, nthread)
         self.arm = BatchArm(t.arm, m, n)
@@ -180,15 +175,9 @@ class CleaningSuctionVectorEnv(NativeVectorEnv):
     # ------------------------------------------------------------- reset
     def _reset_one(self, i: int, options: dict) -> None:
         """Reset env ``i`` with the single env's code (template) and env ``i``'s generator; load the batch rows."""
-        t = self.template
-        t._np_random = self._rng(i)
-        obs, info = t.reset(options=options)
-        ph = self.physics
-        mi = ph.models[i]
-        for name in EPISODE_MODEL_FIELDS:
-            getattr(mi, name)[:] = getattr(t.model, name)
-        mi.hfield_data[self._hfield] = t.model.hfield_data[self._hfield]
-        ph.load(i, t.data)
+        obs, info = self._template_reset(i, options, EPISODE_MODEL_FIELDS)
+        t, ph = self.template, self.physics
+        ph.models[i].hfield_data[self._hfield] = t.model.hfield_data[self._hfield]
         self.arm.load_row(i, t.arm)
         self.arm.measure(np.array([i]), ph.sensordata[[i]])
         self.liquid.load(i, t.liquid)

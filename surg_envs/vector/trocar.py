@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from gymnasium.vector.utils import batch_space
 
 from surg_envs.envs import trocar_math as tm
 from surg_envs.envs.trocar_teleop import TrocarTeleopEnv
@@ -54,12 +53,8 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
                  render_mode: str | None = None, **kwargs):
         n, mode, nthread = parse_vector_args(num_envs, autoreset_mode, nthread, render_mode)
         self.template = t = _TemplateTrocarTeleop(**kwargs)
-        self._init_base(n, mode, t.layout.size)
+        self._init_base(n, mode, t)
         arm = t.arm
-        self.single_observation_space = t.observation_space
-        self.single_action_space = t.action_space
-        self.observation_space = batch_space(t.observation_space, self.num_envs)
-        self.action_space = batch_space(t.action_space, self.num_envs)
         self.physics = BatchPhysics(t.model, self.num_envs, t.n_substeps, nthread)
         n = self.num_envs
         self.arm = BatchArm(arm, t.model, n)
@@ -79,14 +74,8 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
     def _reset_one(self, i: int, options: dict) -> None:
         """Reset env ``i`` with the single env's code (template) and env ``i``'s generator; load the batch rows."""
         t = self.template
-        t._np_random = self._rng(i)
         t._achieved = self.achieved[i].copy()  # the single env's reset info reports the last achieved command
-        obs, info = t.reset(options=options)
-        ph = self.physics
-        mi = ph.models[i]
-        for f in EPISODE_MODEL_FIELDS:
-            getattr(mi, f)[:] = getattr(t.model, f)
-        ph.load(i, t.data)
+        obs, info = self._template_reset(i, options, EPISODE_MODEL_FIELDS)
         self.arm.load_row(i, t.arm)
         c = t.command
         self._freq[i], self._phase[i], self._weight[i] = c._freq, c._phase, c._weight
