@@ -11,7 +11,7 @@ import pytest
 import surg_envs  # noqa: F401  (registers the ids)
 from baselines.registry import make_policy
 from surg_envs.vector.clamping import VesselClampingVectorEnv
-from tests.vector_trajectories import single_trajectories, vector_trajectory
+from tests.vector_trajectories import same_step_matches_next_step, single_trajectories, vector_trajectory
 
 #: info entries compared between the native and the single env (floats to 1e-9, flags exactly)
 INFO = ("success", "is_success", "cost", "lateral_force_N", "closure_error_m", "time_s", "tissue_force_N",
@@ -103,29 +103,7 @@ def test_reference_policy_matches_single_env_through_the_clamp():
 def test_same_step_autoreset_matches_next_step_and_reset_mask():
     kw = dict(CONTACT_KW, horizon_s=0.3)
     actions = _descending_actions(40, 2, seed=3)
-    nxt = gym.make_vec("SurgEnvs/VesselClamping-v1", num_envs=2, vectorization_mode="vector_entry_point", **kw)
-    same = gym.make_vec("SurgEnvs/VesselClamping-v1", num_envs=2, vectorization_mode="vector_entry_point",
-                        autoreset_mode="same_step", **kw)
-    nxt.reset(seed=5)
-    same.reset(seed=5)
-    finals = 0
-    for a in actions:
-        o1, r1, te1, tr1, i1 = nxt.step(a)
-        if (te1 | tr1).any():  # next-step mode: the following step is the reset; same-step returns it now
-            o_reset, r_reset, *_ = nxt.step(a)
-            assert (r_reset[te1 | tr1] == 0).all()
-            o2, r2, te2, tr2, i2 = same.step(a)
-            np.testing.assert_array_equal(r2, r1)
-            ended = te1 | tr1
-            assert np.array_equal(i2["_final_obs"], ended)
-            for i in np.flatnonzero(ended):
-                np.testing.assert_array_equal(i2["final_obs"][i], o1[i])
-                assert i2["final_info"]["termination_reason"][i] == i1["termination_reason"][i]
-                np.testing.assert_array_equal(o2[i], o_reset[i])
-                finals += 1
-            break
-        o2, *_ = same.step(a)
-        np.testing.assert_array_equal(o2, o1)
+    finals, nxt, same = same_step_matches_next_step("SurgEnvs/VesselClamping-v1", kw, actions, reward_atol=0.0)
     assert finals >= 1
     # reset_mask: only env 1 is reset (to its seed's start), env 0 keeps its state
     before = same.step(actions[0])[0]

@@ -10,7 +10,7 @@ import pytest
 
 import surg_envs  # noqa: F401
 from surg_envs.registration import entry
-from tests.vector_trajectories import single_trajectories, vector_trajectory
+from tests.vector_trajectories import same_step_matches_next_step, single_trajectories, vector_trajectory
 
 pytest.importorskip("numba")
 
@@ -94,28 +94,7 @@ def test_joint_velocity_actions_and_a_noise_free_tracker():
 def test_same_step_autoreset_matches_next_step():
     kw = {"horizon_s": 0.2}
     actions = _actions(80, 2, 1)[:30]
-    nxt = gym.make_vec("SurgEnvs/CleaningSuction-v1", num_envs=2, vectorization_mode="vector_entry_point", **kw)
-    same = gym.make_vec("SurgEnvs/CleaningSuction-v1", num_envs=2, vectorization_mode="vector_entry_point",
-                        autoreset_mode="same_step", **kw)
-    nxt.reset(seed=5)
-    same.reset(seed=5)
-    finals = 0
-    for a in actions:
-        o1, r1, te1, tr1, i1 = nxt.step(a)
-        if (te1 | tr1).any():
-            o_reset, *_ = nxt.step(a)
-            o2, r2, te2, tr2, i2 = same.step(a)
-            np.testing.assert_allclose(r2, r1, atol=1e-12)
-            ended = te1 | tr1
-            assert np.array_equal(i2["_final_obs"], ended)
-            for i in np.flatnonzero(ended):
-                np.testing.assert_array_equal(i2["final_obs"][i], o1[i])
-                assert i2["final_info"]["termination_reason"][i] == i1["termination_reason"][i]
-                np.testing.assert_array_equal(o2[i], o_reset[i])
-                finals += 1
-            break
-        o2, *_ = same.step(a)
-        np.testing.assert_array_equal(o2, o1)
+    finals, nxt, same = same_step_matches_next_step("SurgEnvs/CleaningSuction-v1", kw, actions)
     assert finals >= 1
     nxt.close()
     same.close()

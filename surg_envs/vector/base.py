@@ -90,6 +90,26 @@ class NativeVectorEnv(VectorEnv):
         self.physics.load(i, t.data)
         return obs, info
 
+    def _clip_actions(self, idx: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """The actions of envs ``idx`` clipped to [-1, 1], counting each env's clipped steps (``n_clipped``)."""
+        clipped = np.clip(a, -1.0, 1.0)
+        self.n_clipped[idx] += (clipped != a).any(axis=1)
+        return clipped
+
+    @staticmethod
+    def _write_step_end(info: dict, good: np.ndarray, time: np.ndarray, terms: dict, reasons: np.ndarray,
+                        n_clipped: np.ndarray) -> None:
+        """The ``info`` entries every task writes after a stable step of envs ``good``: not unstable, the time,
+        the reward terms, the end reason, the clipped-action count."""
+        info["sim_unstable"][good] = False
+        if "unstable_reason" in info:
+            info["unstable_reason"][good] = ""
+        info["time_s"][good] = time
+        for k, v in terms.items():
+            info["reward_terms"][k][good] = v
+        info["termination_reason"][good] = reasons
+        info["n_clipped_actions"][good] = n_clipped
+
     def _store_info(self, i: int, info: dict) -> None:
         if self._info is None:
             self._info = BatchInfo(self.num_envs, info)

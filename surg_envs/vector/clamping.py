@@ -191,9 +191,7 @@ class VesselClampingVectorEnv(NativeVectorEnv):
 
     # ---------------------------------------------------------------- step
     def _step_rows(self, idx, a, reward, terminated, truncated, info) -> None:
-        clipped = np.clip(a, -1.0, 1.0)
-        self.n_clipped[idx] += (clipped != a).any(axis=1)
-        a = clipped
+        a = self._clip_actions(idx, a)
         t = self.template
         ph = self.physics
         arm = self.arm
@@ -302,13 +300,7 @@ class VesselClampingVectorEnv(NativeVectorEnv):
         info["clamped"][good] = clamped
         info["cost"][good] = cost
         info["success"][good] = success
-        info["sim_unstable"][good] = False
-        info["time_s"][good] = time
-        for key, v in terms.items():
-            info["reward_terms"][key][good] = v
-        info["termination_reason"][good] = reasons
-        info["unstable_reason"][good] = ""
-        info["n_clipped_actions"][good] = self.n_clipped[good]
+        self._write_step_end(info, good, time, terms, reasons, self.n_clipped[good])
         info["is_success"][good] = horizon & success
 
     def _track(self, idx, points, flags, normals):

@@ -347,9 +347,7 @@ class CleaningSuctionVectorEnv(NativeVectorEnv):
 
     # ---------------------------------------------------------------- step
     def _step_rows(self, idx, a, reward, terminated, truncated, info) -> None:
-        clipped = np.clip(a, -1.0, 1.0)
-        self.n_clipped[idx] += (clipped != a).any(axis=1)
-        a = clipped
+        a = self._clip_actions(idx, a)
         t = self.template
         ph, arm = self.physics, self.arm
         cmd, saturated = arm.joint_command(a[:, :6], idx)
@@ -448,13 +446,7 @@ class CleaningSuctionVectorEnv(NativeVectorEnv):
         info["cost"][good] = self.cost[good]
         info["success"][good] = fin & self.success[good]
         info["finished"][good] = self.finished[good]
-        info["sim_unstable"][good] = False
-        info["time_s"][good] = time
-        for k, v in terms.items():
-            info["reward_terms"][k][good] = v
-        info["termination_reason"][good] = reasons
-        info["unstable_reason"][good] = ""
-        info["n_clipped_actions"][good] = self.n_clipped[good]
+        self._write_step_end(info, good, time, terms, reasons, self.n_clipped[good])
         info["is_success"][good] = False  # CleaningSuction counts no truncated episode as a success
 
     def _exact_warmstart(self, idx: np.ndarray) -> None:

@@ -115,9 +115,7 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
 
     # ---------------------------------------------------------------- step
     def _step_rows(self, idx, a, reward, terminated, truncated, info) -> None:
-        clipped = np.clip(a, -1.0, 1.0)
-        self.n_clipped[idx] += (clipped != a).any(axis=1)
-        a = clipped
+        a = self._clip_actions(idx, a)
         t = self.template
         ph = self.physics
         cmd, saturated = self.arm.joint_command(a, idx)
@@ -158,12 +156,7 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         info["executed_command"][good] = self.w_active[good]
         info["cost"][good] = cost
         info["success"][good] = self.success[good]
-        info["sim_unstable"][good] = False
-        info["time_s"][good] = time
-        for k, v in terms.items():
-            info["reward_terms"][k][good] = v
-        info["termination_reason"][good] = reasons
-        info["n_clipped_actions"][good] = self.n_clipped[good]
+        self._write_step_end(info, good, time, terms, reasons, self.n_clipped[good])
         info["is_success"][good] = horizon & self.success[good]
 
     def _unstable_rows(self, rows, truncated, info) -> None:
