@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import surg_envs  # noqa: F401
+from surg_envs.physiology.lazy_compile import LazyKernel
 from surg_envs.registration import ENVS, entry
 from tests.vector_trajectories import single_trajectories, vector_trajectory
 
@@ -304,8 +305,10 @@ def test_heart_numpy_path_runs_without_numba(monkeypatch):
     from surg_envs.vector import heart_kernel
     from surg_envs.vector.heart import BeatingHeartVectorEnv
 
-    monkeypatch.setattr(heart_kernel, "_kernels", None)
-    monkeypatch.setattr(heart_kernel, "_failed", True)
+    def no_numba():
+        raise ImportError("No module named 'numba'")
+
+    monkeypatch.setattr(heart_kernel, "_kernels", LazyKernel(no_numba))
     actions = np.random.default_rng(2).uniform(-1.3, 1.3, (60, 2, 6))
     venv, got = vector_trajectory("SurgEnvs/BeatingHeart-v2", {"horizon_s": 0.3}, 4, actions, ("J",))
     assert venv._kernels is None

@@ -18,34 +18,19 @@ path runs.
 
 from __future__ import annotations
 
-__all__ = ["detector", "synthesis"]
+from surg_envs.physiology.lazy_compile import LazyKernel
 
-_kernel = None
-_failed = False
-_synth = None
-_synth_failed = False
+__all__ = ["detector", "synthesis"]
 
 
 def detector():
     """The compiled ``detect(x, i0, i1, w, refractory, rel_threshold, last) -> (new peaks, last)``, or None."""
-    global _kernel, _failed
-    if _kernel is None and not _failed:
-        try:
-            _kernel = _compile()
-        except Exception:  # noqa: BLE001 - no Numba, or no compiler for this platform: the NumPy path runs
-            _failed = True
-    return _kernel
+    return _detector.get()
 
 
 def synthesis():
     """The compiled ``(wave_arguments, accumulate)`` of :meth:`ecg.SimulatedEcg.extend`, or None (module doc)."""
-    global _synth, _synth_failed
-    if _synth is None and not _synth_failed:
-        try:
-            _synth = _compile_synthesis()
-        except Exception:  # noqa: BLE001 - no Numba: the NumPy path runs
-            _synth_failed = True
-    return _synth
+    return _synthesis.get()
 
 
 def _compile_synthesis():
@@ -124,3 +109,7 @@ def _compile():
         return out[:count].copy(), last
 
     return detect
+
+
+_detector = LazyKernel(_compile)
+_synthesis = LazyKernel(_compile_synthesis)

@@ -30,6 +30,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from surg_envs.physiology import liquid_kernel
+from surg_envs.physiology.lazy_compile import LazyKernel
 from surg_envs.physiology.surface_liquid import _JET_TRUNCATION, _LIMIT_MARGIN, LiquidLayer
 
 __all__ = ["LiquidBatch", "COUNTERS"]
@@ -43,17 +44,10 @@ _SHARED = ("shape", "dx", "origin", "flow_diffusivity", "retention_depth", "mobi
            "removal_rate", "reference_flux", "suction_radius", "suction_rate", "clean_threshold", "boundary",
            "carry_contaminant")
 
-_batch_kernel = None
-
 
 def _get_kernel():
-    """The compiled batch step (None without Numba)."""
-    global _batch_kernel
-    if _batch_kernel is None:
-        if not liquid_kernel.available():  # no Numba (or it cannot compile here)
-            return None
-        _batch_kernel = _compile()
-    return _batch_kernel
+    """The compiled batch step (None without Numba, or where it cannot compile here)."""
+    return _batch_kernel.get() if liquid_kernel.available() else None
 
 
 class LiquidBatch:
@@ -204,6 +198,8 @@ class LiquidBatch:
 def _compile():
     from numba import njit
 
+    limited_weight, face_update = liquid_kernel.compile_cells()
+
     @njit(cache=False, fastmath=False, nogil=True)
     def pairwise(a, lo, n):  # pragma: no cover - compiled; NumPy's pairwise summation of a[lo:lo + n]
         if n < 8:
@@ -288,68 +284,14 @@ def _compile():
             w[k] = x if x < beta else beta
         for i in range(r0, r1 + 1):  # flux limiter (a cell of weight 0 keeps 0)
             for k in range(i * row + c0, i * row + c1 + 1):
-                if w[k] == 0.0:
-                    continue
-                d = 0.0
-                if k < last_x:
-                    v = H[k] - H[k + 1]
-                    if v > 0.0:
-                        d = d + v
-                if k >= 1:
-                    v = H[k - 1] - H[k]
-                    if v < 0.0:
-                        d = d - v
-                if k < last_y:
-                    v = H[k] - H[k + row]
-                    if v > 0.0:
-                        d = d + v
-                if k >= row:
-                    v = H[k - row] - H[k]
-                    if v < 0.0:
-                        d = d - v
-                d = d * w[k]
-                d = d + 1e-300
-                m = h[k] - immobile
-                if m < 0.0:
-                    m = 0.0
-                q = (m * margin) / d
-                if q > 1.0:
-                    q = 1.0
-                w[k] = w[k] * q
+                if w[k] != 0.0:
+                    w[k] = limited_weight(k, h, H, w, row, last_x, last_y, immobile, margin)
         if carry:
             for k in range(fa, fb):
                 c[k] = (s[k] / (h[k] + 1e-300)) * w[k]
         for i in range(max(r0 - 1, 0), min(r1 + 2, nrow)):
             for k in range(i * row + max(c0 - 1, 0), i * row + min(c1 + 2, row)):
-                a = h[k]
-                b = s[k]
-                if k < last_x:
-                    v = H[k] - H[k + 1]
-                    j = k if v > 0.0 else k + 1
-                    a = a - w[j] * v
-                    if carry:
-                        b = b - c[j] * v
-                if k >= 1:
-                    v = H[k - 1] - H[k]
-                    j = k - 1 if v > 0.0 else k
-                    a = a + w[j] * v
-                    if carry:
-                        b = b + c[j] * v
-                if k < last_y:
-                    v = H[k] - H[k + row]
-                    j = k if v > 0.0 else k + row
-                    a = a - w[j] * v
-                    if carry:
-                        b = b - c[j] * v
-                if k >= row:
-                    v = H[k - row] - H[k]
-                    j = k - row if v > 0.0 else k
-                    a = a + w[j] * v
-                    if carry:
-                        b = b + c[j] * v
-                h[k] = a
-                if carry:
-                    s[k] = b if b > 0.0 else 0.0
+                face_update(k, h, s, H, w, c, row, last_x, last_y, carry)
         return True
 
     @njit(cache=False, fastmath=False, nogil=True)
@@ -447,3 +389,6 @@ def _compile():
             cnt[7] += dt
 
     return step
+
+
+_batch_kernel = LazyKernel(_compile)

@@ -9,43 +9,113 @@ rollouts check it end to end.
 
 At the default 48 x 48 grid a sub-step costs ~10 us here against ~90 us in NumPy. It is compiled on first use
 (about a second, once per process, nothing written to disk); where Numba is missing or fails to compile, the layer
-keeps the NumPy path (:func:`available` says which one runs).
+keeps the NumPy path (:func:`available` says which one runs). The two per-cell steps (flux limiter, face-flux update)
+are :func:`compile_cells`, shared with the batched bounding-box sub-step of ``liquid_batch``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["available", "flow_substep"]
+from surg_envs.physiology.lazy_compile import LazyKernel
 
-_kernel = None
-_failed = False
+__all__ = ["available", "compile_cells", "flow_substep"]
 
 
 def available() -> bool:
     """True when the compiled kernel can be used (Numba importable and the kernel compiled)."""
-    return _get() is not None
-
-
-def _get():
-    global _kernel, _failed
-    if _kernel is None and not _failed:
-        try:
-            _kernel = _compile()
-        except Exception:  # noqa: BLE001 - no Numba, or no compiler for this platform: the NumPy path runs
-            _failed = True
-    return _kernel
+    return _kernel.get() is not None
 
 
 def flow_substep(zp: np.ndarray, state: np.ndarray, row: int, beta: float, immobile_depth: float,
                  mobility_depth: float, margin: float, carry: bool) -> None:
     """One flow sub-step in place on ``state`` (``(2, n)``: liquid depth, suspended load, flat padded grid of row
     stride ``row``), terrain ``zp`` (flat padded). Ghost-ring harvesting is left to the caller."""
-    _get()(zp, state, row, beta, immobile_depth, beta / mobility_depth, margin, carry)
+    _kernel.get()(zp, state, row, beta, immobile_depth, beta / mobility_depth, margin, carry)
+
+
+def compile_cells():
+    """``(limited_weight, face_update)``: the flow sub-step's two per-cell steps on the flat padded grid (row stride
+    ``row``; x faces ``(k, k + 1)`` for ``k < last_x``, y faces ``(k, k + row)`` for ``k < last_y``), Numba functions
+    inlined into their callers (this module's kernel and ``liquid_batch``'s bounding-box sub-step), so both do the
+    same operations in the same order. Imports Numba (raises without it)."""
+    from numba import njit
+
+    jit = njit(inline="always", cache=False, fastmath=False, nogil=True)
+
+    @jit
+    def limited_weight(k, h, H, w, row, last_x, last_y, immobile, margin):  # pragma: no cover - compiled
+        """Cell ``k``'s weight ``w[k]`` times the flux limiter ``min(1, margin mobile depth / (w[k] * sum of the
+        downhill drops + 1e-300))``, the drops in NumPy's order (right, left, down, up)."""
+        d = 0.0
+        if k < last_x:
+            v = H[k] - H[k + 1]
+            if v > 0.0:
+                d = d + v
+        if k >= 1:
+            v = H[k - 1] - H[k]
+            if v < 0.0:
+                d = d - v
+        if k < last_y:
+            v = H[k] - H[k + row]
+            if v > 0.0:
+                d = d + v
+        if k >= row:
+            v = H[k - row] - H[k]
+            if v < 0.0:
+                d = d - v
+        d = d * w[k]
+        d = d + 1e-300
+        m = h[k] - immobile
+        if m < 0.0:
+            m = 0.0
+        r = (m * margin) / d
+        if r > 1.0:
+            r = 1.0
+        return w[k] * r
+
+    @jit
+    def face_update(k, h, s, H, w, c, row, last_x, last_y, carry):  # pragma: no cover - compiled
+        """Cell ``k``'s depth (and, with ``carry``, suspended load, clipped at 0) after its four face fluxes ``F =
+        w_up (H_k - H_neighbour)``, ``w_up`` the weight (``c``: load weight) of the higher cell (F = 0 on a level
+        face), in NumPy's order: -right, +left, -down, +up."""
+        a = h[k]
+        b = s[k]
+        if k < last_x:
+            v = H[k] - H[k + 1]
+            j = k if v > 0.0 else k + 1
+            a = a - w[j] * v
+            if carry:
+                b = b - c[j] * v
+        if k >= 1:
+            v = H[k - 1] - H[k]
+            j = k - 1 if v > 0.0 else k
+            a = a + w[j] * v
+            if carry:
+                b = b + c[j] * v
+        if k < last_y:
+            v = H[k] - H[k + row]
+            j = k if v > 0.0 else k + row
+            a = a - w[j] * v
+            if carry:
+                b = b - c[j] * v
+        if k >= row:
+            v = H[k - row] - H[k]
+            j = k - row if v > 0.0 else k
+            a = a + w[j] * v
+            if carry:
+                b = b + c[j] * v
+        h[k] = a
+        if carry:
+            s[k] = b if b > 0.0 else 0.0
+
+    return limited_weight, face_update
 
 
 def _compile():
     from numba import njit
+
+    limited_weight, face_update = compile_cells()
 
     @njit(cache=False, fastmath=False, nogil=True)
     def kernel(zp, state, row, beta, immobile, beta_per_mob, margin, carry):  # pragma: no cover - compiled
@@ -63,68 +133,16 @@ def _compile():
                 m = 0.0
             x = m * beta_per_mob
             w[k] = x if x < beta else beta
-        for k in range(n):  # flux limiter: sum of the downhill drops, in NumPy's order (right, left, down, up)
-            d = 0.0
-            if k < last_x:
-                v = H[k] - H[k + 1]
-                if v > 0.0:
-                    d = d + v
-            if k >= 1:
-                v = H[k - 1] - H[k]
-                if v < 0.0:
-                    d = d - v
-            if k < last_y:
-                v = H[k] - H[k + row]
-                if v > 0.0:
-                    d = d + v
-            if k >= row:
-                v = H[k - row] - H[k]
-                if v < 0.0:
-                    d = d - v
-            d = d * w[k]
-            d = d + 1e-300
-            m = h[k] - immobile
-            if m < 0.0:
-                m = 0.0
-            r = (m * margin) / d
-            if r > 1.0:
-                r = 1.0
-            w[k] = w[k] * r
+        for k in range(n):  # flux limiter
+            w[k] = limited_weight(k, h, H, w, row, last_x, last_y, immobile, margin)
         c = np.empty(n if carry else 0)
         if carry:  # suspended load moves at the upwind cell's concentration
             for k in range(n):
                 c[k] = (s[k] / (h[k] + 1e-300)) * w[k]
-        # face flux F = w_up (H_k - H_neighbour), w_up the weight of the higher cell (F = 0 on a level face);
-        # each cell: -right, +left, -down, +up (NumPy's order)
-        for k in range(n):
-            a = h[k]
-            b = s[k]
-            if k < last_x:
-                v = H[k] - H[k + 1]
-                j = k if v > 0.0 else k + 1
-                a = a - w[j] * v
-                if carry:
-                    b = b - c[j] * v
-            if k >= 1:
-                v = H[k - 1] - H[k]
-                j = k - 1 if v > 0.0 else k
-                a = a + w[j] * v
-                if carry:
-                    b = b + c[j] * v
-            if k < last_y:
-                v = H[k] - H[k + row]
-                j = k if v > 0.0 else k + row
-                a = a - w[j] * v
-                if carry:
-                    b = b - c[j] * v
-            if k >= row:
-                v = H[k - row] - H[k]
-                j = k - row if v > 0.0 else k
-                a = a + w[j] * v
-                if carry:
-                    b = b + c[j] * v
-            h[k] = a
-            if carry:
-                s[k] = b if b > 0.0 else 0.0
+        for k in range(n):  # face fluxes
+            face_update(k, h, s, H, w, c, row, last_x, last_y, carry)
 
     return kernel
+
+
+_kernel = LazyKernel(_compile)

@@ -31,6 +31,7 @@ few seconds, once per process, nothing written to disk); where Numba is missing 
 from __future__ import annotations
 
 from surg_envs.physiology.ecg import MONITOR_PHASE_TOP as MONITOR_TOP
+from surg_envs.physiology.lazy_compile import LazyKernel
 from surg_envs.physiology.timing import CYCLE_PHASE_TOP as CYCLE_TOP
 
 __all__ = ["OBS_SIZE", "kernels"]
@@ -38,20 +39,11 @@ __all__ = ["OBS_SIZE", "kernels"]
 #: the observation columns :func:`after_physics` writes (``beating_heart.OBS_BLOCKS``; privileged blocks follow)
 OBS_SIZE = 36
 
-_kernels = None
-_failed = False
-
 
 def kernels():
     """``(before_physics, after_physics, motion_poses, outcome)`` (compiled on their first call), or None without
     Numba (the NumPy path then runs)."""
-    global _kernels, _failed
-    if _kernels is None and not _failed:
-        try:
-            _kernels = _compile()
-        except Exception:  # noqa: BLE001 - no Numba, or no compiler for this platform: the NumPy path runs
-            _failed = True
-    return _kernels
+    return _kernels.get()
 
 
 def _compile():  # noqa: C901 - one closure so that nothing compiles at import
@@ -461,3 +453,6 @@ def _compile():  # noqa: C901 - one closure so that nothing compiles at import
             flags[j, 4] = (not bad) and (not term) and steps[j] >= horizon_steps
 
     return before_physics, after_physics, motion_poses, outcome
+
+
+_kernels = LazyKernel(_compile)
