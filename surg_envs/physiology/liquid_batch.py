@@ -198,7 +198,7 @@ class LiquidBatch:
 def _compile():
     from numba import njit
 
-    limited_weight, face_update = liquid_kernel.compile_cells()
+    limit_weights, face_fluxes = liquid_kernel.compile_cells()
 
     @njit(cache=False, fastmath=False, nogil=True)
     def pairwise(a, lo, n):  # pragma: no cover - compiled; NumPy's pairwise summation of a[lo:lo + n]
@@ -283,15 +283,13 @@ def _compile():
             x = m * beta_per_mob
             w[k] = x if x < beta else beta
         for i in range(r0, r1 + 1):  # flux limiter (a cell of weight 0 keeps 0)
-            for k in range(i * row + c0, i * row + c1 + 1):
-                if w[k] != 0.0:
-                    w[k] = limited_weight(k, h, H, w, row, last_x, last_y, immobile, margin)
+            limit_weights(h, H, w, row, last_x, last_y, immobile, margin, i * row + c0, i * row + c1 + 1)
         if carry:
             for k in range(fa, fb):
                 c[k] = (s[k] / (h[k] + 1e-300)) * w[k]
         for i in range(max(r0 - 1, 0), min(r1 + 2, nrow)):
-            for k in range(i * row + max(c0 - 1, 0), i * row + min(c1 + 2, row)):
-                face_update(k, h, s, H, w, c, row, last_x, last_y, carry)
+            k0 = i * row
+            face_fluxes(h, s, H, w, c, row, last_x, last_y, carry, k0 + max(c0 - 1, 0), k0 + min(c1 + 2, row))
         return True
 
     @njit(cache=False, fastmath=False, nogil=True)

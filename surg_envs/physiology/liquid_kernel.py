@@ -35,87 +35,93 @@ def flow_substep(zp: np.ndarray, state: np.ndarray, row: int, beta: float, immob
 
 
 def compile_cells():
-    """``(limited_weight, face_update)``: the flow sub-step's two per-cell steps on the flat padded grid (row stride
-    ``row``; x faces ``(k, k + 1)`` for ``k < last_x``, y faces ``(k, k + row)`` for ``k < last_y``), Numba functions
-    inlined into their callers (this module's kernel and ``liquid_batch``'s bounding-box sub-step), so both do the
-    same operations in the same order. Imports Numba (raises without it)."""
+    """``(limit_weights, face_fluxes)``: the flow sub-step's two per-cell passes over the cells ``k0 <= k < k1`` of
+    the flat padded grid (row stride ``row``; x faces ``(k, k + 1)`` for ``k < last_x``, y faces ``(k, k + row)`` for
+    ``k < last_y``), Numba functions shared by this module's kernel (all cells) and ``liquid_batch``'s bounding-box
+    sub-step (one box row at a time), so both do the same operations in the same order. They take a range, not one
+    cell, so that the arrays are passed (reference-counted) once per range rather than once per cell (per-cell calls
+    made the sub-step ~5x slower). Imports Numba (raises without it)."""
     from numba import njit
 
-    jit = njit(inline="always", cache=False, fastmath=False, nogil=True)
+    jit = njit(cache=False, fastmath=False, nogil=True)
 
     @jit
-    def limited_weight(k, h, H, w, row, last_x, last_y, immobile, margin):  # pragma: no cover - compiled
-        """Cell ``k``'s weight ``w[k]`` times the flux limiter ``min(1, margin mobile depth / (w[k] * sum of the
-        downhill drops + 1e-300))``, the drops in NumPy's order (right, left, down, up)."""
-        d = 0.0
-        if k < last_x:
-            v = H[k] - H[k + 1]
-            if v > 0.0:
-                d = d + v
-        if k >= 1:
-            v = H[k - 1] - H[k]
-            if v < 0.0:
-                d = d - v
-        if k < last_y:
-            v = H[k] - H[k + row]
-            if v > 0.0:
-                d = d + v
-        if k >= row:
-            v = H[k - row] - H[k]
-            if v < 0.0:
-                d = d - v
-        d = d * w[k]
-        d = d + 1e-300
-        m = h[k] - immobile
-        if m < 0.0:
-            m = 0.0
-        r = (m * margin) / d
-        if r > 1.0:
-            r = 1.0
-        return w[k] * r
+    def limit_weights(h, H, w, row, last_x, last_y, immobile, margin, k0, k1):  # pragma: no cover - compiled
+        """``w[k] *= min(1, margin mobile depth / (w[k] * sum of the downhill drops + 1e-300))``, the drops in NumPy's
+        order (right, left, down, up); a cell of weight 0 is skipped (it would keep 0 exactly: the factor is finite)."""
+        for k in range(k0, k1):
+            if w[k] == 0.0:
+                continue
+            d = 0.0
+            if k < last_x:
+                v = H[k] - H[k + 1]
+                if v > 0.0:
+                    d = d + v
+            if k >= 1:
+                v = H[k - 1] - H[k]
+                if v < 0.0:
+                    d = d - v
+            if k < last_y:
+                v = H[k] - H[k + row]
+                if v > 0.0:
+                    d = d + v
+            if k >= row:
+                v = H[k - row] - H[k]
+                if v < 0.0:
+                    d = d - v
+            d = d * w[k]
+            d = d + 1e-300
+            m = h[k] - immobile
+            if m < 0.0:
+                m = 0.0
+            r = (m * margin) / d
+            if r > 1.0:
+                r = 1.0
+            w[k] = w[k] * r
 
     @jit
-    def face_update(k, h, s, H, w, c, row, last_x, last_y, carry):  # pragma: no cover - compiled
-        """Cell ``k``'s depth (and, with ``carry``, suspended load, clipped at 0) after its four face fluxes ``F =
-        w_up (H_k - H_neighbour)``, ``w_up`` the weight (``c``: load weight) of the higher cell (F = 0 on a level
-        face), in NumPy's order: -right, +left, -down, +up."""
-        a = h[k]
-        b = s[k]
-        if k < last_x:
-            v = H[k] - H[k + 1]
-            j = k if v > 0.0 else k + 1
-            a = a - w[j] * v
+    def face_fluxes(h, s, H, w, c, row, last_x, last_y, carry, k0, k1):  # pragma: no cover - compiled
+        """Each cell's depth (and, with ``carry``, suspended load, clipped at 0) after its four face fluxes ``F = w_up
+        (H_k - H_neighbour)``, ``w_up`` the weight (``c``: load weight) of the higher cell (F = 0 on a level face), in
+        NumPy's order: -right, +left, -down, +up."""
+        for k in range(k0, k1):
+            a = h[k]
+            b = s[k]
+            if k < last_x:
+                v = H[k] - H[k + 1]
+                j = k if v > 0.0 else k + 1
+                a = a - w[j] * v
+                if carry:
+                    b = b - c[j] * v
+            if k >= 1:
+                v = H[k - 1] - H[k]
+                j = k - 1 if v > 0.0 else k
+                a = a + w[j] * v
+                if carry:
+                    b = b + c[j] * v
+            if k < last_y:
+                v = H[k] - H[k + row]
+                j = k if v > 0.0 else k + row
+                a = a - w[j] * v
+                if carry:
+                    b = b - c[j] * v
+            if k >= row:
+                v = H[k - row] - H[k]
+                j = k - row if v > 0.0 else k
+                a = a + w[j] * v
+                if carry:
+                    b = b + c[j] * v
+            h[k] = a
             if carry:
-                b = b - c[j] * v
-        if k >= 1:
-            v = H[k - 1] - H[k]
-            j = k - 1 if v > 0.0 else k
-            a = a + w[j] * v
-            if carry:
-                b = b + c[j] * v
-        if k < last_y:
-            v = H[k] - H[k + row]
-            j = k if v > 0.0 else k + row
-            a = a - w[j] * v
-            if carry:
-                b = b - c[j] * v
-        if k >= row:
-            v = H[k - row] - H[k]
-            j = k - row if v > 0.0 else k
-            a = a + w[j] * v
-            if carry:
-                b = b + c[j] * v
-        h[k] = a
-        if carry:
-            s[k] = b if b > 0.0 else 0.0
+                s[k] = b if b > 0.0 else 0.0
 
-    return limited_weight, face_update
+    return limit_weights, face_fluxes
 
 
 def _compile():
     from numba import njit
 
-    limited_weight, face_update = compile_cells()
+    limit_weights, face_fluxes = compile_cells()
 
     @njit(cache=False, fastmath=False, nogil=True)
     def kernel(zp, state, row, beta, immobile, beta_per_mob, margin, carry):  # pragma: no cover - compiled
@@ -133,14 +139,12 @@ def _compile():
                 m = 0.0
             x = m * beta_per_mob
             w[k] = x if x < beta else beta
-        for k in range(n):  # flux limiter
-            w[k] = limited_weight(k, h, H, w, row, last_x, last_y, immobile, margin)
+        limit_weights(h, H, w, row, last_x, last_y, immobile, margin, 0, n)  # flux limiter
         c = np.empty(n if carry else 0)
         if carry:  # suspended load moves at the upwind cell's concentration
             for k in range(n):
                 c[k] = (s[k] / (h[k] + 1e-300)) * w[k]
-        for k in range(n):  # face fluxes
-            face_update(k, h, s, H, w, c, row, last_x, last_y, carry)
+        face_fluxes(h, s, H, w, c, row, last_x, last_y, carry, 0, n)
 
     return kernel
 
