@@ -198,7 +198,7 @@ class LiquidBatch:
 def _compile():
     from numba import njit
 
-    limit_weights, face_fluxes = liquid_kernel.compile_cells()
+    surface_weights, limit_weights, face_fluxes = liquid_kernel.compile_cells()
 
     @njit(cache=False, fastmath=False, nogil=True)
     def pairwise(a, lo, n):  # pragma: no cover - compiled; NumPy's pairwise summation of a[lo:lo + n]
@@ -275,13 +275,7 @@ def _compile():
         last_x = n - 1
         last_y = n - row
         fa, fb = max(r0 - 2, 0) * row, min(r1 + 3, nrow) * row  # rows whose H, w, c the box reads
-        for k in range(fa, fb):  # free surface and unlimited weight beta * mobility
-            H[k] = zp[k] + h[k]
-            m = h[k] - immobile
-            if m < 0.0:
-                m = 0.0
-            x = m * beta_per_mob
-            w[k] = x if x < beta else beta
+        surface_weights(zp, h, H, w, beta, immobile, beta_per_mob, fa, fb)
         for i in range(r0, r1 + 1):  # flux limiter (a cell of weight 0 keeps 0)
             limit_weights(h, H, w, row, last_x, last_y, immobile, margin, i * row + c0, i * row + c1 + 1)
         if carry:

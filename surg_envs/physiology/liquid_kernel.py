@@ -35,15 +35,26 @@ def flow_substep(zp: np.ndarray, state: np.ndarray, row: int, beta: float, immob
 
 
 def compile_cells():
-    """``(limit_weights, face_fluxes)``: the flow sub-step's two per-cell passes over the cells ``k0 <= k < k1`` of
-    the flat padded grid (row stride ``row``; x faces ``(k, k + 1)`` for ``k < last_x``, y faces ``(k, k + row)`` for
-    ``k < last_y``), Numba functions shared by this module's kernel (all cells) and ``liquid_batch``'s bounding-box
-    sub-step (one box row at a time), so both do the same operations in the same order. They take a range, not one
-    cell, so that the arrays are passed (reference-counted) once per range rather than once per cell (per-cell calls
-    made the sub-step ~5x slower). Imports Numba (raises without it)."""
+    """``(surface_weights, limit_weights, face_fluxes)``: the flow sub-step's three per-cell passes over the cells
+    ``k0 <= k < k1`` of the flat padded grid (row stride ``row``; x faces ``(k, k + 1)`` for ``k < last_x``, y faces
+    ``(k, k + row)`` for ``k < last_y``), Numba functions shared by this module's kernel (all cells) and
+    ``liquid_batch``'s bounding-box sub-step (one box row at a time), so both do the same operations in the same
+    order. They take a range, not one cell, so that the arrays are passed (reference-counted) once per range rather
+    than once per cell (per-cell calls made the sub-step ~5x slower). Imports Numba (raises without it)."""
     from numba import njit
 
     jit = njit(cache=False, fastmath=False, nogil=True)
+
+    @jit
+    def surface_weights(zp, h, H, w, beta, immobile, beta_per_mob, k0, k1):  # pragma: no cover - compiled
+        """Free surface ``H = z + h`` and unlimited weight ``w = min(beta (h - immobile)^+ / mobility, beta)``."""
+        for k in range(k0, k1):
+            H[k] = zp[k] + h[k]
+            m = h[k] - immobile
+            if m < 0.0:
+                m = 0.0
+            x = m * beta_per_mob
+            w[k] = x if x < beta else beta
 
     @jit
     def limit_weights(h, H, w, row, last_x, last_y, immobile, margin, k0, k1):  # pragma: no cover - compiled
@@ -115,13 +126,13 @@ def compile_cells():
             if carry:
                 s[k] = b if b > 0.0 else 0.0
 
-    return limit_weights, face_fluxes
+    return surface_weights, limit_weights, face_fluxes
 
 
 def _compile():
     from numba import njit
 
-    limit_weights, face_fluxes = compile_cells()
+    surface_weights, limit_weights, face_fluxes = compile_cells()
 
     @njit(cache=False, fastmath=False, nogil=True)
     def kernel(zp, state, row, beta, immobile, beta_per_mob, margin, carry):  # pragma: no cover - compiled
@@ -132,13 +143,7 @@ def _compile():
         last_y = n - row
         H = np.empty(n)
         w = np.empty(n)
-        for k in range(n):  # free surface and unlimited weight beta * mobility
-            H[k] = zp[k] + h[k]
-            m = h[k] - immobile
-            if m < 0.0:
-                m = 0.0
-            x = m * beta_per_mob
-            w[k] = x if x < beta else beta
+        surface_weights(zp, h, H, w, beta, immobile, beta_per_mob, 0, n)
         limit_weights(h, H, w, row, last_x, last_y, immobile, margin, 0, n)  # flux limiter
         c = np.empty(n if carry else 0)
         if carry:  # suspended load moves at the upwind cell's concentration
