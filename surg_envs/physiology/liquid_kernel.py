@@ -59,10 +59,9 @@ def compile_cells():
     @jit
     def limit_weights(h, H, w, row, last_x, last_y, immobile, margin, k0, k1):  # pragma: no cover - compiled
         """``w[k] *= min(1, margin mobile depth / (w[k] * sum of the downhill drops + 1e-300))``, the drops in NumPy's
-        order (right, left, down, up); a cell of weight 0 is skipped (it would keep 0 exactly: the factor is finite)."""
+        order (right, left, down, up). A cell of weight 0 keeps 0 exactly (the factor is finite: the denominator is at
+        least 1e-300)."""
         for k in range(k0, k1):
-            if w[k] == 0.0:
-                continue
             d = 0.0
             if k < last_x:
                 v = H[k] - H[k + 1]
