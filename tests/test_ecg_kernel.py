@@ -62,3 +62,40 @@ def test_compiled_wave_sums_equal_numpy_bit_for_bit(seed, monkeypatch):
     assert np.array_equal(out[0][0].view(np.int64), out[1][0].view(np.int64))
     np.testing.assert_array_equal(out[0][1], out[1][1])
     assert np.abs(out[0][0]).max() > 0.5
+
+
+def test_single_env_ecg_compiles_nothing_until_a_vector_env_warms_the_kernels(monkeypatch):
+    """``compiled="auto"`` (the default): the ECG takes the NumPy passes while the kernels are not compiled in the
+    process (no one-off compile for a single env), the compiled ones once ``warm`` has run (the native heart vector
+    env calls it); ``True`` compiles on first use. The peaks are the same either way."""
+    from surg_envs.physiology.lazy_compile import LazyKernel
+
+    real = ecg_kernel.detector()
+    if real is None:
+        pytest.skip("no Numba")
+    assert SimulatedEcg.compiled == "auto" and RPeakDetector.compiled == "auto"
+    compiles, uses = [], []
+
+    def compile_spy():
+        compiles.append(1)
+
+        def kernel(*args):
+            uses.append(1)
+            return real(*args)
+        return kernel
+
+    monkeypatch.setattr(ecg_kernel, "_detector", LazyKernel(compile_spy))
+    monkeypatch.setattr(ecg_kernel, "_synthesis", LazyKernel(lambda: ecg_kernel._compile_synthesis()))
+    x = np.sin(np.linspace(0.0, 60.0, 5000)) ** 31
+    det = RPeakDetector(x, 500.0)
+    det.update(5000)
+    assert compiles == [] and uses == []  # auto, nothing compiled yet: NumPy
+    assert ecg_kernel.warm()
+    again = RPeakDetector(x, 500.0)
+    again.update(5000)
+    assert compiles == [1] and uses  # auto, warmed: the compiled detector
+    np.testing.assert_array_equal(again.peaks, det.peaks)
+    monkeypatch.setattr(ecg_kernel, "_detector", LazyKernel(compile_spy))
+    monkeypatch.setattr(RPeakDetector, "compiled", True)
+    RPeakDetector(x, 500.0).update(5000)
+    assert compiles == [1, 1]  # True: compiled on first use

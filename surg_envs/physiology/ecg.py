@@ -47,8 +47,11 @@ class SimulatedEcg:
     #: samples computed beyond a query at least (1 s at 500 Hz; later extensions double what is computed, so a
     #: whole episode takes a few blocks): an episode that ends early never pays for the rest
     BLOCK = 512
-    #: sum the waves with the compiled pass (``physiology/ecg_kernel.py``: the same samples) where Numba is available
-    compiled = True
+    #: sum the waves with the compiled pass (``physiology/ecg_kernel.py``: the same samples bit for bit): ``"auto"``
+    #: (default) once it is compiled in this process (``ecg_kernel.warm``, which the native heart vector env calls:
+    #: the compile, ~1-3 s, pays back over thousands of resets, not over a single env's few), True (compile on first
+    #: use where Numba is available), False (never)
+    compiled = "auto"
 
     def __init__(self, beats: CycleSchedule, t0: float, t1: float, fs: float = DEFAULT_FS,
                  rng: np.random.Generator | None = None, noise_std: float = 0.02):
@@ -96,7 +99,7 @@ class SimulatedEcg:
         pair_k = np.repeat(ks, size)
         ii = np.repeat(lo_k - (np.cumsum(size) - size), size) + np.arange(pair_k.size)
         x = self.x
-        synth = ecg_kernel.synthesis() if self.compiled else None
+        synth = ecg_kernel.synthesis(self.compiled is True) if self.compiled else None
         if synth is not None:  # the same operations in one pass (physiology/ecg_kernel.py), NumPy's exp
             args, coefs = np.empty((len(_WAVES), ii.size)), np.empty((len(_WAVES), ii.size))
             synth[0](t, self._tr, self._scale, self._amp, ii, pair_k, _WAVE_TABLE, args, coefs)
@@ -184,15 +187,16 @@ class RPeakDetector:
         self._peaks: list[int] = []
         self.peaks = np.zeros(0, dtype=int)
 
-    #: run the compiled detector (``physiology/ecg_kernel.py``: the same peaks) where Numba is available
-    compiled = True
+    #: run the compiled detector (``physiology/ecg_kernel.py``: the same peaks): ``"auto"``, True, False as
+    #: :attr:`SimulatedEcg.compiled`
+    compiled = "auto"
 
     def update(self, n: int) -> None:
         x, w = self.x, self.n_win
         i0, i1 = self._next, min(int(n), x.size) - 1  # candidates [i0, i1): x[i + 1] is known
         if i1 <= i0:
             return
-        kernel = ecg_kernel.detector() if self.compiled else None
+        kernel = ecg_kernel.detector(self.compiled is True) if self.compiled else None
         if kernel is not None:
             new, self._last = kernel(x, i0, i1, w, self.refractory, float(self.rel_threshold), self._last)
             self._next = i1

@@ -23,14 +23,22 @@ from surg_envs.physiology.lazy_compile import LazyKernel
 __all__ = ["detector", "synthesis"]
 
 
-def detector():
-    """The compiled ``detect(x, i0, i1, w, refractory, rel_threshold, last) -> (new peaks, last)``, or None."""
-    return _detector.get()
+def detector(compile: bool = True):
+    """The compiled ``detect(x, i0, i1, w, refractory, rel_threshold, last) -> (new peaks, last)``, or None
+    (``compile=False``: only if it is compiled already in this process)."""
+    return _detector.get() if compile else _detector.ready
 
 
-def synthesis():
-    """The compiled ``(wave_arguments, accumulate)`` of :meth:`ecg.SimulatedEcg.extend`, or None (module doc)."""
-    return _synthesis.get()
+def synthesis(compile: bool = True):
+    """The compiled ``(wave_arguments, accumulate)`` of :meth:`ecg.SimulatedEcg.extend`, or None (module doc;
+    ``compile=False``: only if it is compiled already in this process)."""
+    return _synthesis.get() if compile else _synthesis.ready
+
+
+def warm() -> bool:
+    """Compile both ECG kernels now (a native heart vector env does, as its many resets pay back the one-off
+    compile); True where both are available."""
+    return detector() is not None and synthesis() is not None
 
 
 def _compile_synthesis():

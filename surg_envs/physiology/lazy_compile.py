@@ -22,6 +22,11 @@ class LazyKernel:
         self._value = None
         self._failed = False
 
+    @property
+    def ready(self):
+        """The compiled object if it has been compiled already in this process, else None (compiles nothing)."""
+        return self._value
+
     def get(self):
         """The compiled object, or None where compiling failed (now or on an earlier call)."""
         if self._value is None and not self._failed:

@@ -41,6 +41,7 @@ from surg_envs.envs.mujoco_env import MAX_SPEED
 from surg_envs.geometry import se3
 from surg_envs.models.heart import spatial_acceleration_force, tool_twist
 from surg_envs.physiology import batch_rotations as br
+from surg_envs.physiology import ecg_kernel
 from surg_envs.physiology.batch_signals import BatchHeartSignals, is_synthetic
 from surg_envs.physiology.heart_signals import LEAD_IN_S
 from surg_envs.validation import check_bool
@@ -148,6 +149,8 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         self._weights = t.rewards.weights
         #: the compiled step (``vector/heart_kernel.py``), None for the NumPy path
         self._kernels = heart_kernel.kernels() if compiled else None
+        if compiled:  # the ECG passes too: bit for bit the NumPy ones, and this env's resets pay their compile back
+            ecg_kernel.warm()
         names = ("position", "orientation", "termination")
         self._kc_outcome = self._kernels is not None and tuple(self._weights) == names
         self._kc_weights = np.array([float(self._weights[k]) for k in names]) if self._kc_outcome else None
