@@ -121,7 +121,8 @@ def test_shipped_td3_trocar_rows_shape_the_alive_bonus_for_training_only():
 @pytest.mark.parametrize("algo", ("ppo", "sac", "td3"))
 def test_shipped_v2_trocar_task_rows_cap_the_termination_charge_for_training_only(algo):
     """configs/agents/*.yml, VesselClamping-v2 / CleaningSuction-v2: v1's hyperparameters (VesselClamping-v2's SAC
-    and TD3 rows: but for the keys of their fulcrum_twist recipe, docs/results/rl/offpolicy_clamping_suction_v3.md),
+    and TD3 rows and CleaningSuction-v2's SAC row: but for the keys of their fulcrum_twist recipe,
+    docs/results/rl/offpolicy_clamping_suction_v3.md),
     the charge capped at 1 / (1 - gamma) steps in training, every step left in evaluation (the env's own reward)."""
     import gymnasium as gym
 
@@ -131,9 +132,28 @@ def test_shipped_v2_trocar_task_rows_cap_the_termination_charge_for_training_onl
                    ("SurgEnvs/CleaningSuction-v1", "SurgEnvs/CleaningSuction-v2")):
         hp1, _ = load_hyperparameters(algo, v1)
         hp, _ = load_hyperparameters(algo, v2)
-        own = recipe.get(algo, set()) if v2 == "SurgEnvs/VesselClamping-v2" else set()
+        own = recipe.get(algo, set()) if v2 == "SurgEnvs/VesselClamping-v2" or algo == "sac" else set()
         assert {k: v for k, v in hp.items() if k not in ("env_kwargs", "eval_env_kwargs", *own)} == \
             {k: v for k, v in hp1.items() if k not in own}
         assert hp["env_kwargs"]["termination_charge_steps"] >= 1.0 / (1.0 - hp["gamma"]) - 1e-6
         u = gym.make(v2, **{**hp["env_kwargs"], **hp["eval_env_kwargs"]}).unwrapped
         assert u.termination.charge_steps == 0 and u.termination.per_step > 0
+
+
+@pytest.mark.parametrize("algo", ("sac",))
+def test_shipped_v2_suction_rows_shorten_the_horizon_for_training_only(algo):
+    """configs/agents/sac.yml, CleaningSuction-v2 (docs/results/rl/offpolicy_clamping_suction_v3.md, round four;
+    the TD3 row keeps v1's recipe: no TD3 recipe tried learnt there): the fulcrum_twist interface in training and
+    evaluation alike, a horizon shorter than the env's 300 s in training only (so that the 15k-step budget holds
+    several episodes), evaluation on the env's own horizon."""
+    import gymnasium as gym
+
+    env_id = "SurgEnvs/CleaningSuction-v2"
+    hp, _ = load_hyperparameters(algo, env_id)
+    default = gym.make(env_id).unwrapped
+    train = gym.make(env_id, **hp["env_kwargs"]).unwrapped
+    ev = gym.make(env_id, **{**hp["env_kwargs"], **hp["eval_env_kwargs"]}).unwrapped
+    assert train.horizon_s < default.horizon_s / 5
+    assert ev.horizon_s == default.horizon_s
+    assert train.arm.action_mode == ev.arm.action_mode == "fulcrum_twist"
+    assert train.action_space.shape == ev.action_space.shape != default.action_space.shape

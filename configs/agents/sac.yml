@@ -110,16 +110,23 @@ SurgEnvs/VesselClamping-v1: *vessel_clamping
 # 200 steps = 1 / (1 - gamma): a crash still costs more than the discounted cost of the worst continuation forever,
 # without a one-step charge of up to ~7e5 (clamping) / ~2.4e6 (suction) that swamps the reward normalisation;
 # evaluation scores v2's own reward (the full charge), as the reference controllers are scored
+# CleaningSuction-v2's SAC row (docs/results/rl/offpolicy_clamping_suction_v3.md, round four): VesselClamping-v2's
+# interface and entropy coefficient (below), and for training only a 30 s horizon instead of 300 s, so that the
+# 15k-step small budget holds ~10 episodes instead of one (with the 300 s horizon the buffer held no crash to learn
+# from); evaluation on the env's 300 s horizon. The time_fraction observation and the termination charge's per-step
+# cap follow horizon_s, so they differ between training and evaluation.
 SurgEnvs/CleaningSuction-v2:
   <<: *cleaning_suction
-  env_kwargs: {termination_charge_steps: 200}
-  eval_env_kwargs: {termination_charge_steps: 0}
+  env_kwargs: {termination_charge_steps: 200, action_mode: fulcrum_twist, max_linear_velocity: 0.01,
+               max_angular_velocity: 0.1, horizon_s: 30.0}
+  eval_env_kwargs: {termination_charge_steps: 0, horizon_s: 300.0}
+  ent_coef: 'auto_0.01'
 # VesselClamping-v2 also changes the agent's interface (docs/results/rl/offpolicy_clamping_suction_v3.md): with the
 # 6-d tip twist every agent episode ended on the 20 N lateral trocar limit within 0.3-16 s (a near-constant lateral
 # tip velocity loads the wall); action_mode fulcrum_twist commands (d_dot, omega) about the port inside the Eq. 5
 # force loop on the measured lateral force (TrocarArm), scaled to 10 mm/s and 0.1 rad/s (about 2x the visual-servo
 # references' saturation); the entropy coefficient learnt from 0.01 (the trocar rows' value). Evaluation uses the
-# same interface. (The same recipe on CleaningSuction-v2 trained worse than untrained at 15k steps: not used there.)
+# same interface. (On CleaningSuction-v2 this recipe with the 300 s horizon trained worse than untrained at 15k steps.)
 SurgEnvs/VesselClamping-v2:
   <<: *vessel_clamping
   env_kwargs: {termination_charge_steps: 200, action_mode: fulcrum_twist, max_linear_velocity: 0.01,
