@@ -116,8 +116,9 @@ def test_bad_arguments_and_teleop():
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 def test_clamping_v2_agent_rows_use_the_fulcrum_interface(algo):
     """configs/agents/{sac,td3}.yml: the VesselClamping-v2 rows load and train and evaluate on ``fulcrum_twist``
-    (evaluation kwargs = training kwargs + ``eval_env_kwargs``, a 5-d action space); the CleaningSuction-v2 rows keep
-    the default interface (the recipe did not learn there)."""
+    (evaluation kwargs = training kwargs + ``eval_env_kwargs``, a 5-d action space); on CleaningSuction-v2 the SAC row
+    uses it too (with a training-only horizon, tests/test_config_env_kwargs.py), the TD3 row keeps the default
+    interface (no TD3 recipe learned there)."""
     zoo_config = pytest.importorskip("agents.zoo_config")
     hp, _ = zoo_config.load_hyperparameters(algo, CLAMP)
     train_kw = hp["env_kwargs"]
@@ -130,7 +131,7 @@ def test_clamping_v2_agent_rows_use_the_fulcrum_interface(algo):
     assert env.action_space.shape == (5,)
     env.close()
     suction, _ = zoo_config.load_hyperparameters(algo, SUCTION)
-    assert "action_mode" not in suction["env_kwargs"]
+    assert suction["env_kwargs"].get("action_mode", "tip_twist") == {"sac": "fulcrum_twist", "td3": "tip_twist"}[algo]
 
 
 @pytest.mark.parametrize("env_id", ["SurgEnvs/VesselClamping-v2", "SurgEnvs/CleaningSuction-v2"])
