@@ -168,6 +168,12 @@ class NativeVectorEnv(VectorEnv):
                 self._needs_reset = ended
         return obs_out, reward, terminated, truncated, out_info
 
+    def close(self, **kwargs):
+        """Close the batch physics (its thread pool) and the template env."""
+        self.physics.close()
+        self.template.close()
+        super().close(**kwargs)
+
     def _reset_one(self, i: int, options: dict) -> None:
         raise NotImplementedError
 

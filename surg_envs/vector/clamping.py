@@ -375,11 +375,6 @@ class VesselClampingVectorEnv(NativeVectorEnv):
         info["success"][rows] = False
         info["clamped"][rows] = False
 
-    def close(self, **kwargs):
-        self.physics.close()
-        self.template.close()
-        super().close(**kwargs)
-
 
 def make_vessel_clamping_vector_env(num_envs: int = 1, **kwargs):
     """VesselClamping's vector entry point: the native :class:`VesselClampingVectorEnv` for ``obs_mode="features"``

@@ -559,11 +559,6 @@ class BeatingHeartVectorEnv(NativeVectorEnv):
         info["n_clipped_actions"][rows] = self.n_clipped[rows]
         info["is_success"][rows] = False
 
-    def close(self, **kwargs):
-        self.physics.close()
-        self.template.close()
-        super().close(**kwargs)
-
 
 def make_beating_heart_vector_env(num_envs: int = 1, **kwargs):
     """BeatingHeart's vector entry point: the native :class:`BeatingHeartVectorEnv` for synthetic inputs, the

@@ -537,7 +537,5 @@ class CleaningSuctionVectorEnv(NativeVectorEnv):
         info["success"][rows] = False
 
     def close(self, **kwargs):
-        self.physics.close()
         self.liquid.close()
-        self.template.close()
         super().close(**kwargs)

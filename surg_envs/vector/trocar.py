@@ -172,7 +172,3 @@ class TrocarTeleopVectorEnv(NativeVectorEnv):
         info["success"][rows] = self.success[rows]
         info["executed_command"][rows] = self.w_active[rows]
 
-    def close(self, **kwargs):
-        self.physics.close()
-        self.template.close()
-        super().close(**kwargs)
