@@ -154,8 +154,7 @@ def rollout_reference(ph):
 
     if isinstance(ph, BatchPhysics):
         return None
-    ref = BatchPhysics(ph.models[0], ph.num_envs, ph.n_substeps, ph.nthread)
-    ref.models = ph.models
+    ref = BatchPhysics(ph.models[0], ph.num_envs, ph.n_substeps, ph.nthread, models=ph.models)
     for i, d in enumerate(ph.datas):
         ref.load(i, d)
     return ref

@@ -66,7 +66,19 @@ def default_threads(num_envs: int) -> int:
     return max(1, min(os.cpu_count() or 1, num_envs))
 
 
-class BatchPhysics:
+class StateRows:
+    """The time and positions of a batch core's ``(N, nstate)`` full physics states (``state``, ``nq``)."""
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.state[:, 0]
+
+    @property
+    def qpos(self) -> np.ndarray:
+        return self.state[:, 1:1 + self.nq]
+
+
+class BatchPhysics(StateRows):
     """N envs of one scene stepped ``n_substeps`` physics steps per control step by ``mujoco.rollout``.
 
     Arrays (``N`` rows): ``state`` (full physics state), ``warmstart`` (``qacc_warmstart``), ``ctrl`` (the inputs
@@ -75,14 +87,15 @@ class BatchPhysics:
     """
 
     def __init__(self, model: mujoco.MjModel, num_envs: int, n_substeps: int, nthread: int | None = None,
-                 control_spec: int = CTRL):
+                 control_spec: int = CTRL, models: list[mujoco.MjModel] | None = None):
         self.num_envs = int(num_envs)
         #: the user inputs held over a control step (``mjtState`` bits: ``mjSTATE_CTRL`` for the trocar arm's
         #: actuators; the heart's applied generalised force and mocap pose)
         self.control_spec = int(control_spec)
         self.n_substeps = int(n_substeps)
         self.nthread = default_threads(self.num_envs) if nthread is None else int(nthread)
-        self.models = [copy.deepcopy(model) for _ in range(self.num_envs)]
+        #: one model per env: copies of ``model``, or ``models`` (shared, not copied: another core's per-env models)
+        self.models = models if models is not None else [copy.deepcopy(model) for _ in range(self.num_envs)]
         m = model
         self.nstate = mujoco.mj_stateSize(m, FULL)
         self.nq, self.nv, self.nu, self.na = m.nq, m.nv, m.nu, m.na
@@ -110,14 +123,6 @@ class BatchPhysics:
         self.warmstart[i] = data.qacc_warmstart
         mujoco.mj_getState(self.models[i], data, self.ctrl[i], self.control_spec)
         self.sensordata[i] = data.sensordata
-
-    @property
-    def time(self) -> np.ndarray:
-        return self.state[:, 0]
-
-    @property
-    def qpos(self) -> np.ndarray:
-        return self.state[:, 1:1 + self.nq]
 
     @property
     def qvel(self) -> np.ndarray:

@@ -25,16 +25,15 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 import mujoco
 import numpy as np
 
-from surg_envs.vector.batch_physics import FULL, default_threads
+from surg_envs.vector.batch_physics import FULL, StateRows, default_threads
 
 
-class DataPhysics:
+class DataPhysics(StateRows):
     """N envs of one scene, each its own ``MjData``, stepped ``n_substeps`` physics steps per control step.
 
     Arrays (``N`` rows), refreshed after every step of an env: ``state`` (full physics state), ``sensordata``;
@@ -69,20 +68,11 @@ class DataPhysics:
         self.ctrl[i] = d.ctrl
         self.sensordata[i] = d.sensordata
 
-    @property
-    def time(self) -> np.ndarray:
-        return self.state[:, 0]
-
-    @property
-    def qpos(self) -> np.ndarray:
-        return self.state[:, 1:1 + self.nq]
-
     # ---------------------------------------------------------------- step
-    def step(self, idx: np.ndarray | None = None,
-             after: Callable[[int, mujoco.MjData], None] | None = None) -> np.ndarray:
+    def step(self, idx: np.ndarray | None = None) -> np.ndarray:
         """Advance the envs ``idx`` (default: all) one control step with their ``ctrl`` rows; return their stability
-        flags. ``after(i, data)`` runs in the worker thread right after a stable env ``i``'s step (its queries
-        of the new ``MjData``: ray casts, contacts)."""
+        flags (the env runs its per-env queries of the new ``MjData``, ray casts and contacts, afterwards in the
+        main thread)."""
         rows = np.arange(self.num_envs) if idx is None else np.asarray(idx)
         stable = np.ones(len(rows), dtype=bool)
         if not len(rows):
@@ -105,8 +95,6 @@ class DataPhysics:
                 mujoco.mj_getState(models[i], d, self.state[i], FULL)
                 self.sensordata[i] = d.sensordata
                 stable[k] = ok
-                if ok and after is not None:
-                    after(i, d)
 
         n = len(pos)
         if self._pool is None or n < 2:
